@@ -6,7 +6,7 @@ ARDUINO_DIR   ?= /usr/share/arduino
 ARDMK_DIR     ?= /usr/share/arduino
 AVR_TOOLS_DIR ?= /usr
 BOARD_TAG      = uno
-ARDUINO_LIBS   = Wire
+ARDUINO_LIBS   =
 OBJDIR        ?= build-$(BOARD_TAG)
 TARGET         = ballchain_board
 

@@ -1,67 +1,128 @@
-// ballchain_board: reads four MLX90393 magnetometers (I2C 0x0C..0x0F) as
-// fast as the chosen conversion time allows and streams one data frame per
-// measurement over the UART at 1,000,000 baud (docs/protocol.md).
+// ballchain_board: reads four MLX90393 magnetometers (I2C 0x0C..0x0F) at the
+// sensors' own rate and streams one DATA frame per measurement round over the
+// UART at 1,000,000 baud (docs/protocol.md, firmware/README.md).
 //
-// Loop: SM on every working sensor back to back, wait the datasheet
-// conversion time, RM each, SM again for the next frame, then send this
-// DATA frame while the next conversions run (pipelined). INFO at start and once a
-// second. A sensor that fails is flagged in the frame and in an ERROR frame;
-// after kFailuresBeforeDown consecutive failures it is re-initialised once a
-// second until it answers again; the others never stop. Wire's timeout bounds
-// every bus hang. Host commands (QUERY_INFO, RESET_SENSORS) are optional.
+// Each sensor runs in burst mode (SB): it converts back to back, one result
+// every measurement_time_us() of its settings (2033 us at OSR 0, DIG_FILT 2).
+// The firmware keeps a deadline per sensor, the predicted end of its next
+// conversion, and reads it (RM) only then; an RM answered with ERROR before
+// the data is ready is retried shortly after, not counted as a failure, and
+// moves that sensor's deadline. A frame closes when every working sensor has
+// delivered its newest sample (each stamped with its end of conversion), or
+// one period after it opened, so a missing or failing sensor never holds the
+// others back. A sensor that fails kFailuresBeforeDown times in a row is
+// re-initialised once a second, without blocking the others (the reset wait
+// is a deadline too); it joins the frames with its first fresh sample. While
+// no sensor works, DATA frames are paced at kIdleFramePeriod_ms.
+//
+// Host commands: QUERY_INFO, RESET_SENSORS, SET_SETTINGS (all sensors or
+// one; refused with an ERROR frame when the datasheet forbids the
+// combination, the old settings staying). INFO at start, once a second and
+// after every command.
 //
 // Board: ATmega328P 16 MHz (Uno, Nano). Builds in the Arduino IDE (the src/
 // folder is compiled with the sketch) and headless with arduino-mk (Makefile).
 #include <Arduino.h>
-#include <Wire.h>
 
-#include "src/board/wire_i2c_bus.h"
+#include "src/board/twi_bus.h"
 #include "src/mlx90393/mlx90393.h"
 #include "src/wire/ballchain_wire.h"
 
 namespace {
 
-constexpr uint8_t kFwMajor = 1, kFwMinor = 0, kFwPatch = 0;
+constexpr uint8_t kFwMajor = 2, kFwMinor = 0, kFwPatch = 0;
 constexpr uint32_t kUartBaud = 1000000;      // exact at 16 MHz (U2X, UBRR 1)
 constexpr uint32_t kI2cHz = 400000;          // MLX90393 fast mode
-constexpr uint32_t kWireTimeout_us = 2000;   // > the longest transaction (~200 us)
+constexpr uint16_t kBusTimeout_us = 2000;    // per bus step; a step takes <= 23 us
 constexpr uint8_t kNumSensors = 4;
 const uint8_t kAddresses[kNumSensors] = {0x0C, 0x0D, 0x0E, 0x0F};
 constexpr uint8_t kFailuresBeforeDown = 3;
 constexpr uint16_t kRetryPeriod_ms = 1000;
 constexpr uint16_t kInfoPeriod_ms = 1000;
-// Margin over the datasheet conversion time (oscillator tolerance, the
-// sensor's wake-up before converting).
-constexpr uint16_t kConversionMargin_us = 60;
+constexpr uint8_t kIdleFramePeriod_ms = 20;  // <= 50 empty frames/s while no sensor works
+// After the datasheet's 1.5 ms reset time: margin for the sensor's oscillator.
+constexpr uint16_t kResetMargin_us = 100;
+// An RM answered "not ready" is retried this much later; the end of that
+// conversion lies within the last step, so its time is the retry's minus
+// half a step.
+constexpr uint16_t kNotReadyRetry_us = 40;
+// A one-byte command's write (START, address, command, STOP: 20 bit times at
+// 400 kHz): its conversions start at the STOP.
+constexpr uint16_t kCommandWrite_us = 50;
+constexpr uint16_t kTxStall_us = 1000;
 
-const mlx90393::Settings kSettings;  // defaults documented in mlx90393.h
-
-struct SensorState {
-  bool up = false;             // initialised and measuring
-  uint8_t status = BALLCHAIN_SENSOR_MISSING;
-  uint8_t failures = 0;        // consecutive, saturating
-  uint32_t next_retry_ms = 0;
+// Where a sensor is in its life cycle.
+enum class Phase : uint8_t {
+  kDown,       // not answering: re-initialised at retry_ms
+  kResetting,  // RT sent at since_us; configured after the reset time
+  kStarting,   // burst running, first sample not read yet: not in frames yet
+  kLive        // delivering samples: every frame waits for it
 };
 
-WireI2cBus bus;
-mlx90393::Mlx90393 sensors[kNumSensors] = {{bus, kAddresses[0]}, {bus, kAddresses[1]},
+struct Sensor {
+  Phase phase = Phase::kResetting;
+  uint8_t status = BALLCHAIN_SENSOR_MISSING;  // last known, reported while not live
+  uint8_t failures = 0;       // consecutive, saturating
+  bool failed_before = false; // for the RECOVERED report
+  uint32_t since_us = 0;      // kResetting: RT time
+  uint32_t due_us = 0;        // kStarting/kLive: predicted end of the next conversion
+  uint32_t not_ready_since_us = 0;  // first "not ready" answer for this conversion
+  bool not_ready = false;
+  uint16_t period_us = 0;     // measurement_time_us() of `settings`
+  uint32_t retry_ms = 0;
+  mlx90393::Settings settings;  // requested (defaults documented in mlx90393.h)
+};
+
+TwiBus bus;
+mlx90393::Mlx90393 devices[kNumSensors] = {{bus, kAddresses[0]}, {bus, kAddresses[1]},
                                             {bus, kAddresses[2]}, {bus, kAddresses[3]}};
-SensorState state[kNumSensors];
+Sensor sensors[kNumSensors];
+
+// The frame being collected: a slot per sensor, filled by its newest result.
+ballchain_wire_data_t frame;
+bool filled[kNumSensors];
+bool frame_open = false;
+uint32_t frame_opened_us = 0;
+uint32_t last_frame_ms = 0;
 uint32_t seq = 0;
 uint32_t last_info_ms = 0;
-uint16_t conversion_us = 0;
+
+// Transmission: frames are encoded in tx_frame, queued whole in txq and
+// written to the UART data register one byte at a time by pump_tx(), from
+// the main loop and while the I2C bus is busy (no interrupt per byte; see
+// src/board/twi_bus.h). 256 bytes: uint8_t indices wrap by themselves.
 uint8_t tx_frame[BALLCHAIN_WIRE_DATA_SIZE(kNumSensors) + BALLCHAIN_WIRE_OVERHEAD];
-uint8_t rx_payload[8];
-bool started[kNumSensors];      // SM accepted for the measurement in flight
-bool measuring = false;         // a measurement is in flight
-uint32_t measurement_utime = 0; // micros() when it started
-uint32_t started_us = 0;        // micros() after its last SM
+uint8_t txq[256];
+uint8_t txq_head = 0, txq_tail = 0;
+uint8_t rx_payload[BALLCHAIN_WIRE_SETTINGS_SIZE + 2];
 ballchain_wire_decoder_t rx_decoder;
 
-void send_frame(uint8_t type, size_t payload_len) {
-  const size_t n = ballchain_wire_encode(type, tx_frame + BALLCHAIN_WIRE_HEADER_SIZE, payload_len, tx_frame,
-                                         sizeof tx_frame);
-  if (n > 0) Serial.write(tx_frame, n);
+bool due(uint32_t now, uint32_t t) { return static_cast<int32_t>(now - t) >= 0; }
+
+uint32_t last_tx_us = 0;
+
+// One byte to the UART when its data register is empty. Also when UDRE has
+// not shown for kTxStall_us (a byte takes 10 us, so the register is empty by
+// then): simavr 1.6 clears UDRE when Serial.begin() writes UCSR0A, which the
+// real USART ignores, and raises it again only after a byte is written.
+void pump_tx() {
+  if (txq_head == txq_tail) return;
+  const uint32_t now = micros();
+  if (!(UCSR0A & _BV(UDRE0)) && now - last_tx_us < kTxStall_us) return;
+  UDR0 = txq[txq_tail++];
+  last_tx_us = now;
+}
+
+uint8_t* tx_payload() { return tx_frame + BALLCHAIN_WIRE_HEADER_SIZE; }
+constexpr size_t kTxPayloadCapacity = sizeof tx_frame - BALLCHAIN_WIRE_OVERHEAD;
+
+// Encodes the payload in tx_frame and queues the frame (waiting, while
+// pumping, only if the queue is too full for it).
+void send_payload(uint8_t type, size_t payload_len) {
+  const uint8_t n = static_cast<uint8_t>(ballchain_wire_encode(type, tx_frame + BALLCHAIN_WIRE_HEADER_SIZE,
+                                                               payload_len, tx_frame, sizeof tx_frame));
+  while (static_cast<uint8_t>(txq_tail - txq_head - 1) < n) pump_tx();
+  for (uint8_t k = 0; k < n; ++k) txq[txq_head++] = tx_frame[k];
 }
 
 uint8_t sensor_status_of(mlx90393::Result r) {
@@ -71,6 +132,7 @@ uint8_t sensor_status_of(mlx90393::Result r) {
     case mlx90393::Result::kNack:
       return BALLCHAIN_SENSOR_MISSING;
     case mlx90393::Result::kStatusError:
+    case mlx90393::Result::kNoResetFlag:
       return BALLCHAIN_SENSOR_DEVICE_ERROR;
     case mlx90393::Result::kVerifyMismatch:
     case mlx90393::Result::kInvalidSettings:
@@ -87,6 +149,7 @@ uint8_t error_code_of(mlx90393::Result r) {
     case mlx90393::Result::kTimeout:
       return BALLCHAIN_ERROR_TIMEOUT;
     case mlx90393::Result::kStatusError:
+    case mlx90393::Result::kNoResetFlag:
       return BALLCHAIN_ERROR_STATUS;
     case mlx90393::Result::kVerifyMismatch:
     case mlx90393::Result::kInvalidSettings:
@@ -96,17 +159,16 @@ uint8_t error_code_of(mlx90393::Result r) {
   }
 }
 
-void send_error(uint8_t i, uint8_t code, uint8_t detail) {
+void send_error(uint8_t address, uint8_t code, uint8_t detail, uint8_t failures) {
   ballchain_wire_error_t e;
   e.seq = seq;
   e.board_utime = micros();
-  e.address = kAddresses[i];
+  e.address = address;
   e.code = code;
   e.detail = detail;
-  e.failures = state[i].failures;
-  const size_t n = ballchain_wire_pack_error(&e, tx_frame + BALLCHAIN_WIRE_HEADER_SIZE,
-                                             sizeof tx_frame - BALLCHAIN_WIRE_OVERHEAD);
-  send_frame(BALLCHAIN_WIRE_TYPE_ERROR, n);
+  e.failures = failures;
+  uint8_t* payload = tx_payload();
+  send_payload(BALLCHAIN_WIRE_TYPE_ERROR, ballchain_wire_pack_error(&e, payload, kTxPayloadCapacity));
 }
 
 void send_info() {
@@ -117,15 +179,17 @@ void send_info() {
   info.protocol_version = BALLCHAIN_WIRE_VERSION;
   info.uart_baud = kUartBaud;
   info.i2c_khz = kI2cHz / 1000;
-  info.conversion_us = conversion_us;
+  info.conversion_us = 0;
   info.board_utime = micros();
   info.num_sensors = kNumSensors;
   info.reserved = 0;
   for (uint8_t i = 0; i < kNumSensors; ++i) {
-    const mlx90393::Settings& s = state[i].up ? sensors[i].settings() : kSettings;
+    const Sensor& st = sensors[i];
+    const bool configured = st.phase == Phase::kStarting || st.phase == Phase::kLive;
+    const mlx90393::Settings& s = configured ? devices[i].settings() : st.settings;
     ballchain_wire_info_sensor_t& o = info.sensors[i];
     o.address = kAddresses[i];
-    o.status = state[i].status;
+    o.status = st.phase == Phase::kLive ? static_cast<uint8_t>(BALLCHAIN_SENSOR_OK) : st.status;
     o.gain_sel = s.gain_sel;
     o.hallconf = s.hallconf;
     o.res_x = s.res_x;
@@ -133,63 +197,245 @@ void send_info() {
     o.res_z = s.res_z;
     o.osr = s.osr;
     o.dig_filt = s.dig_filt;
+    o.period_us = st.period_us;
+    if (st.period_us > info.conversion_us) info.conversion_us = st.period_us;
   }
-  // The info payload (46 bytes) fits the data-sized buffer.
-  const size_t n = ballchain_wire_pack_info(&info, tx_frame + BALLCHAIN_WIRE_HEADER_SIZE,
-                                            sizeof tx_frame - BALLCHAIN_WIRE_OVERHEAD);
-  send_frame(BALLCHAIN_WIRE_TYPE_INFO, n);
+  uint8_t* payload = tx_payload();
+  send_payload(BALLCHAIN_WIRE_TYPE_INFO, ballchain_wire_pack_info(&info, payload, kTxPayloadCapacity));
 }
 
+void go_down(uint8_t i) {
+  Sensor& st = sensors[i];
+  st.phase = Phase::kDown;
+  st.retry_ms = millis() + kRetryPeriod_ms;
+}
+
+// One failed operation. Reported in an ERROR frame the first time and when
+// the sensor goes down; the sensor stays in the frames until then.
 void note_failure(uint8_t i, mlx90393::Result r) {
-  SensorState& st = state[i];
+  Sensor& st = sensors[i];
   st.status = sensor_status_of(r);
+  st.failed_before = true;
   if (st.failures < 255) ++st.failures;
   const bool first = st.failures == 1;
-  if (st.up && st.failures >= kFailuresBeforeDown) {
-    st.up = false;
-    st.next_retry_ms = millis() + kRetryPeriod_ms;
-  }
-  const uint8_t detail = r == mlx90393::Result::kStatusError ? sensors[i].last_status() : sensors[i].last_bus_code();
-  if (first || !st.up) send_error(i, error_code_of(r), detail);
+  const bool setting_up = st.phase == Phase::kResetting || st.phase == Phase::kDown;
+  if (setting_up || st.failures >= kFailuresBeforeDown) go_down(i);
+  const uint8_t detail = (r == mlx90393::Result::kStatusError || r == mlx90393::Result::kNoResetFlag)
+                             ? devices[i].last_status()
+                             : devices[i].last_bus_code();
+  if (first || st.phase == Phase::kDown) send_error(kAddresses[i], error_code_of(r), detail, st.failures);
 }
 
-void init_sensor(uint8_t i) {
-  started[i] = false;  // RT drops any conversion in flight
-  const mlx90393::Result r = sensors[i].begin(kSettings);
-  SensorState& st = state[i];
-  if (r == mlx90393::Result::kOk) {
-    const bool recovered = st.failures > 0;
-    st.up = true;
-    st.status = BALLCHAIN_SENSOR_OK;
-    st.failures = 0;
-    if (recovered) send_error(i, BALLCHAIN_ERROR_RECOVERED, 0);
-  } else {
-    st.up = false;
+// EX + RT; configure() follows after the reset time (service_sensor).
+void start_reset(uint8_t i) {
+  Sensor& st = sensors[i];
+  st.phase = Phase::kResetting;
+  filled[i] = false;
+  const mlx90393::Result r = devices[i].reset_start();
+  st.since_us = micros();
+  if (r != mlx90393::Result::kOk) note_failure(i, r);
+}
+
+// Burst with the settings in force; the first result is one period away.
+void start_burst(uint8_t i) {
+  Sensor& st = sensors[i];
+  const uint32_t sb_us = micros();
+  const mlx90393::Result r = devices[i].start_burst(mlx90393::kAxisXYZ);
+  if (r != mlx90393::Result::kOk) {
     note_failure(i, r);
-    st.next_retry_ms = millis() + kRetryPeriod_ms;
+    if (st.phase != Phase::kDown) go_down(i);
+    return;
   }
+  st.period_us = static_cast<uint16_t>(mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ));
+  st.due_us = sb_us + kCommandWrite_us + st.period_us;
+  st.not_ready = false;
+  st.phase = Phase::kStarting;
 }
 
-// A sensor that came back while a measurement is in flight joins it: SM now,
-// and the frame waits its conversion time, so its first frame back carries a
-// fresh measurement (status OK) instead of no data.
-void join_measurement(uint8_t i) {
-  const mlx90393::Result r = sensors[i].start_single(mlx90393::kAxisXYZ);
-  if (r == mlx90393::Result::kOk) {
-    started[i] = true;
-    started_us = micros();
-  } else {
+void configure_and_start(uint8_t i) {
+  const mlx90393::Result r = devices[i].configure(sensors[i].settings);
+  if (r != mlx90393::Result::kOk) {
     note_failure(i, r);
+    return;
+  }
+  start_burst(i);
+}
+
+void fill_settings(ballchain_wire_sample_t& s, const mlx90393::Settings& set) {
+  s.gain_sel = set.gain_sel;
+  s.hallconf = set.hallconf;
+  s.res_x = set.res_x;
+  s.res_y = set.res_y;
+  s.res_z = set.res_z;
+  s.osr = set.osr;
+  s.dig_filt = set.dig_filt;
+}
+
+// Stores a result in sensor i's slot of the open frame (the newest wins).
+void fill_slot(uint8_t i, uint8_t status, const mlx90393::RawSample* raw, uint32_t sample_utime) {
+  ballchain_wire_sample_t& s = frame.sensors[i];
+  s.address = kAddresses[i];
+  s.status = status;
+  fill_settings(s, devices[i].settings());
+  s.mlx_status = raw != nullptr ? raw->status : 0;
+  s.raw_x = raw != nullptr ? raw->x : 0;
+  s.raw_y = raw != nullptr ? raw->y : 0;
+  s.raw_z = raw != nullptr ? raw->z : 0;
+  s.sample_utime = sample_utime;
+  filled[i] = true;
+  if (!frame_open) {
+    frame_open = true;
+    frame_opened_us = micros();
   }
 }
 
-void retry_sensors() {
-  const uint32_t now = millis();
+bool any_saturated(const mlx90393::RawSample& raw, const mlx90393::Settings& set) {
+  return ballchain_wire_raw_saturated(raw.x, set.res_x) || ballchain_wire_raw_saturated(raw.y, set.res_y) ||
+         ballchain_wire_raw_saturated(raw.z, set.res_z);
+}
+
+// RM at (or after) the predicted end of conversion.
+void read_sensor(uint8_t i, uint32_t now) {
+  Sensor& st = sensors[i];
+  mlx90393::RawSample raw;
+  const mlx90393::Result r = devices[i].read_xyz(&raw);
+  const bool not_ready = r == mlx90393::Result::kStatusError && (raw.status & mlx90393::kStatusError) != 0;
+  if (not_ready && !(st.not_ready && now - st.not_ready_since_us > st.period_us)) {
+    // Still converting (the sensor's clock is a little slower than ours):
+    // retry soon. Only a whole period of "not ready" is a failure.
+    if (!st.not_ready) st.not_ready_since_us = now;
+    st.not_ready = true;
+    st.due_us = now + kNotReadyRetry_us;
+    return;
+  }
+  if (r != mlx90393::Result::kOk) {
+    st.not_ready = false;
+    st.due_us += st.period_us;
+    if (due(now, st.due_us)) st.due_us = now + st.period_us;
+    note_failure(i, r);
+    if (st.phase == Phase::kLive) fill_slot(i, st.status, nullptr, now);
+    return;
+  }
+  // The conversion read ended at the deadline (or, when the deadline was
+  // moved by "not ready" answers, within the last retry step); when the
+  // read comes late by whole periods, at the last deadline passed.
+  uint32_t end_us;
+  if (st.not_ready) {
+    end_us = now - kNotReadyRetry_us / 2;
+  } else {
+    end_us = st.due_us;
+    while (static_cast<int32_t>(now - end_us) >= static_cast<int32_t>(st.period_us)) end_us += st.period_us;
+  }
+  st.not_ready = false;
+  st.due_us = end_us + st.period_us;
+  st.failures = 0;
+  st.status = BALLCHAIN_SENSOR_OK;
+  const bool recovered = st.phase == Phase::kStarting && st.failed_before;
+  st.phase = Phase::kLive;
+  st.failed_before = false;
+  const mlx90393::Settings& set = devices[i].settings();
+  fill_slot(i, any_saturated(raw, set) ? static_cast<uint8_t>(BALLCHAIN_SENSOR_SATURATED)
+                                       : static_cast<uint8_t>(BALLCHAIN_SENSOR_OK),
+            &raw, end_us);
+  if (recovered) send_error(kAddresses[i], BALLCHAIN_ERROR_RECOVERED, 0, 0);
+}
+
+void service_sensor(uint8_t i) {
+  Sensor& st = sensors[i];
+  const uint32_t now = micros();
+  switch (st.phase) {
+    case Phase::kDown:
+      if (due(millis(), st.retry_ms)) start_reset(i);
+      break;
+    case Phase::kResetting:
+      if (now - st.since_us >= mlx90393::kResetWait_us + kResetMargin_us) configure_and_start(i);
+      break;
+    case Phase::kStarting:
+    case Phase::kLive:
+      if (due(now, st.due_us)) read_sensor(i, now);
+      break;
+  }
+}
+
+uint16_t longest_live_period() {
+  uint16_t p = 0;
+  for (uint8_t i = 0; i < kNumSensors; ++i)
+    if (sensors[i].phase == Phase::kLive && sensors[i].period_us > p) p = sensors[i].period_us;
+  return p;
+}
+
+// Sends the frame when every live sensor has a result in it, or 1.5 periods
+// after it opened (a live sensor without a result is NO_SAMPLE; sensors run
+// at the same period, so this happens only when one stops answering), or,
+// while no sensor is live, every kIdleFramePeriod_ms.
+void maybe_send_frame() {
+  const uint32_t now = micros();
+  const uint16_t period = longest_live_period();
+  bool complete = frame_open;
+  for (uint8_t i = 0; i < kNumSensors; ++i)
+    if (sensors[i].phase == Phase::kLive && !filled[i]) complete = false;
+  const bool timed_out = frame_open && now - frame_opened_us >= period + period / 2u;
+  const bool idle = period == 0 && millis() - last_frame_ms >= kIdleFramePeriod_ms;
+  if (!complete && !timed_out && !idle) return;
+
+  frame.seq = seq++;
+  frame.num_sensors = kNumSensors;
   for (uint8_t i = 0; i < kNumSensors; ++i) {
-    if (!state[i].up && static_cast<int32_t>(now - state[i].next_retry_ms) >= 0) {
-      init_sensor(i);
-      if (state[i].up && measuring) join_measurement(i);
+    if (filled[i]) continue;
+    const Sensor& st = sensors[i];
+    ballchain_wire_sample_t& s = frame.sensors[i];
+    s.address = kAddresses[i];
+    // Not live: its last failure (MISSING until it first answers); live, or
+    // restarted by new settings: no sample.
+    s.status = st.status == BALLCHAIN_SENSOR_OK || st.phase == Phase::kLive
+                   ? static_cast<uint8_t>(BALLCHAIN_SENSOR_NO_SAMPLE)
+                   : st.status;
+    fill_settings(s, st.settings);
+    s.mlx_status = 0;
+    s.raw_x = s.raw_y = s.raw_z = 0;
+    s.sample_utime = now;
+  }
+  frame.board_utime = micros();
+  uint8_t* payload = tx_payload();
+  send_payload(BALLCHAIN_WIRE_TYPE_DATA, ballchain_wire_pack_data(&frame, payload, kTxPayloadCapacity));
+  for (uint8_t i = 0; i < kNumSensors; ++i) filled[i] = false;
+  frame_open = false;
+  last_frame_ms = millis();
+}
+
+void reset_all() {
+  for (uint8_t i = 0; i < kNumSensors; ++i) start_reset(i);
+}
+
+// SET_SETTINGS: every target sensor that works is reconfigured now (EX,
+// registers, SB); the others take the settings when they come back.
+void apply_settings(const ballchain_wire_settings_t& w) {
+  bool known = w.address == 0;
+  for (uint8_t i = 0; i < kNumSensors; ++i) known = known || kAddresses[i] == w.address;
+  if (!known || !ballchain_wire_settings_allowed(&w)) {
+    send_error(w.address, BALLCHAIN_ERROR_BAD_SETTINGS, 0, 0);
+    return;
+  }
+  for (uint8_t i = 0; i < kNumSensors; ++i) {
+    if (w.address != 0 && w.address != kAddresses[i]) continue;
+    Sensor& st = sensors[i];
+    st.settings.gain_sel = w.gain_sel;
+    st.settings.hallconf = w.hallconf;
+    st.settings.res_x = w.res_x;
+    st.settings.res_y = w.res_y;
+    st.settings.res_z = w.res_z;
+    st.settings.osr = w.osr;
+    st.settings.dig_filt = w.dig_filt;
+    if (st.phase != Phase::kStarting && st.phase != Phase::kLive) continue;
+    filled[i] = false;  // a result at the old settings does not go out with the new ones
+    const mlx90393::Result r = devices[i].reconfigure(st.settings);
+    if (r != mlx90393::Result::kOk) {
+      note_failure(i, r);
+      go_down(i);
+      continue;
     }
+    st.phase = Phase::kStarting;
+    start_burst(i);
   }
 }
 
@@ -197,111 +443,52 @@ void poll_commands() {
   while (Serial.available() > 0) {
     const uint8_t b = static_cast<uint8_t>(Serial.read());
     if (ballchain_wire_decoder_push(&rx_decoder, b) != BALLCHAIN_WIRE_OK) continue;
-    if (rx_decoder.type == BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO) {
-      send_info();
-    } else if (rx_decoder.type == BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS) {
-      for (uint8_t i = 0; i < kNumSensors; ++i) init_sensor(i);
-      // RT dropped the conversions in flight: the next frame starts afresh
-      // (measure_and_send sees no measurement and starts one).
-      measuring = false;
-      send_info();
+    ballchain_wire_settings_t w;
+    switch (rx_decoder.type) {
+      case BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO:
+        send_info();
+        break;
+      case BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS:
+        reset_all();
+        send_info();
+        break;
+      case BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS:
+        if (!ballchain_wire_unpack_settings(rx_decoder.buffer, rx_decoder.length, &w)) break;
+        apply_settings(w);
+        send_info();
+        break;
+      default:
+        break;
     }
   }
-}
-
-// SM on every working sensor; the conversions run while the previous
-// frame is packed and sent.
-void start_all() {
-  measurement_utime = micros();
-  for (uint8_t i = 0; i < kNumSensors; ++i) {
-    started[i] = false;
-    if (!state[i].up) continue;
-    const mlx90393::Result r = sensors[i].start_single(mlx90393::kAxisXYZ);
-    if (r == mlx90393::Result::kOk) {
-      started[i] = true;
-    } else {
-      note_failure(i, r);
-    }
-  }
-  started_us = micros();
-  measuring = true;
-}
-
-// Waits for the conversions started by start_all(), reads them into `d`
-// (one DATA frame), starts the next ones and sends `d`.
-void measure_and_send() {
-  if (!measuring) start_all();
-  while (micros() - started_us < conversion_us) {
-  }
-  ballchain_wire_data_t d;
-  d.seq = seq;
-  d.num_sensors = kNumSensors;
-  d.board_utime = measurement_utime;
-  for (uint8_t i = 0; i < kNumSensors; ++i) {
-    ballchain_wire_sample_t& s = d.sensors[i];
-    const mlx90393::Settings& set = state[i].up ? sensors[i].settings() : kSettings;
-    s.address = kAddresses[i];
-    s.gain_sel = set.gain_sel;
-    s.hallconf = set.hallconf;
-    s.res_x = set.res_x;
-    s.res_y = set.res_y;
-    s.res_z = set.res_z;
-    s.mlx_status = 0;
-    s.raw_x = s.raw_y = s.raw_z = 0;
-    if (!started[i]) {
-      // Down, or its SM failed (note_failure set the status): flagged with
-      // the last failure's status. An up sensor with status OK is never left
-      // out of a measurement (a reset restarts it, a recovered sensor joins
-      // it), so OK here would be a bug; say BUS_ERROR rather than OK without
-      // data.
-      s.status = state[i].status == BALLCHAIN_SENSOR_OK ? static_cast<uint8_t>(BALLCHAIN_SENSOR_BUS_ERROR) : state[i].status;
-      continue;
-    }
-    mlx90393::RawSample raw;
-    const mlx90393::Result r = sensors[i].read_xyz(&raw);
-    s.mlx_status = raw.status;
-    if (r == mlx90393::Result::kOk) {
-      s.status = BALLCHAIN_SENSOR_OK;
-      s.raw_x = raw.x;
-      s.raw_y = raw.y;
-      s.raw_z = raw.z;
-      state[i].failures = 0;
-      state[i].status = BALLCHAIN_SENSOR_OK;
-    } else {
-      note_failure(i, r);
-      s.status = state[i].status;
-    }
-  }
-  start_all();
-  const size_t n = ballchain_wire_pack_data(&d, tx_frame + BALLCHAIN_WIRE_HEADER_SIZE,
-                                            sizeof tx_frame - BALLCHAIN_WIRE_OVERHEAD);
-  send_frame(BALLCHAIN_WIRE_TYPE_DATA, n);
-  ++seq;
 }
 
 }  // namespace
 
 void setup() {
   Serial.begin(kUartBaud);
-  Wire.begin();
-  Wire.setClock(kI2cHz);
-  Wire.setWireTimeout(kWireTimeout_us, true);
+  bus.begin(kI2cHz, kBusTimeout_us, &pump_tx);
   ballchain_wire_decoder_init(&rx_decoder, rx_payload, sizeof rx_payload);
-  conversion_us = static_cast<uint16_t>(mlx90393::conversion_time_us(kSettings, mlx90393::kAxisXYZ) +
-                                        kConversionMargin_us);
   delay(5);  // MLX90393 power-up
-  for (uint8_t i = 0; i < kNumSensors; ++i) init_sensor(i);
+  for (uint8_t i = 0; i < kNumSensors; ++i) {
+    sensors[i].period_us =
+        static_cast<uint16_t>(mlx90393::measurement_time_us(sensors[i].settings, mlx90393::kAxisXYZ));
+  }
+  reset_all();
   send_info();
   last_info_ms = millis();
+  last_frame_ms = last_info_ms;
 }
 
 void loop() {
   poll_commands();
-  const uint32_t now = millis();
-  if (now - last_info_ms >= kInfoPeriod_ms) {
-    last_info_ms = now;
+  pump_tx();
+  const uint32_t now_ms = millis();
+  if (now_ms - last_info_ms >= kInfoPeriod_ms) {
+    last_info_ms = now_ms;
     send_info();
   }
-  retry_sensors();
-  measure_and_send();
+  for (uint8_t i = 0; i < kNumSensors; ++i) service_sensor(i);
+  if (bus.take_bus_cleared()) send_error(0, BALLCHAIN_ERROR_BUS_CLEARED, 0, 0);
+  maybe_send_frame();
 }

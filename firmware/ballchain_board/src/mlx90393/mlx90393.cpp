@@ -6,7 +6,12 @@ namespace mlx90393 {
 namespace {
 // Register numbers and field positions (datasheet memory map).
 constexpr uint8_t kReg0 = 0x00;
+constexpr uint8_t kReg1 = 0x01;
 constexpr uint8_t kReg2 = 0x02;
+// Register 1 fields cleared for burst: BURST_DATA_RATE[5:0], BURST_SEL[9:6],
+// TCMP_EN[10], EXT_TRG[11], WOC_DIFF[12].
+constexpr uint16_t kReg1BurstMask = 0x1FFF;
+constexpr uint8_t kBurstSelShift = 6;
 constexpr uint16_t kHallconfMask = 0x000F;  // reg 0 [3:0]
 constexpr uint8_t kGainShift = 4;           // reg 0 [6:4]
 constexpr uint16_t kGainMask = 0x0070;
@@ -33,6 +38,14 @@ uint32_t conversion_time_us(const Settings& s, uint8_t zyxt) {
   if (zyxt & kAxisZ) ++axes;
   const uint32_t per_axis = 67u + 64u * (1u << s.osr) * (2u + (1u << s.dig_filt));
   return axes * per_axis;
+}
+
+uint32_t measurement_time_us(const Settings& s, uint8_t zyxt) {
+  return kStandby_us + kActive_us + conversion_time_us(s, zyxt) + kConversionEnd_us;
+}
+
+uint16_t reg1_for_burst(uint16_t reg1) {
+  return static_cast<uint16_t>((reg1 & ~kReg1BurstMask) | ((kAxisXYZ & 0x0F) << kBurstSelShift));
 }
 
 uint16_t reg0_with(uint16_t reg0, const Settings& s) {
@@ -89,14 +102,6 @@ Result Mlx90393::exit_mode() {
   return command(&cmd, 1, &st, 1);
 }
 
-Result Mlx90393::reset() {
-  const uint8_t cmd = kCmdReset;
-  uint8_t st = 0;
-  const Result r = command(&cmd, 1, &st, 1);
-  bus_.delay_us(kResetWait_us + 100);  // datasheet 1.5 ms, plus margin
-  return r;
-}
-
 Result Mlx90393::read_register(uint8_t reg, uint16_t* value) {
   const uint8_t cmd[2] = {kCmdReadRegister, static_cast<uint8_t>(reg << 2)};
   uint8_t reply[3] = {0, 0, 0};
@@ -116,26 +121,66 @@ Result Mlx90393::write_register(uint8_t reg, uint16_t value) {
 
 Result Mlx90393::begin(const Settings& s) {
   if (!settings_valid(s)) return Result::kInvalidSettings;
+  const Result r = reset_start();
+  if (r != Result::kOk) return r;
+  bus_.delay_us(kResetWait_us + 100);  // datasheet 1.5 ms, plus margin
+  return configure(s);
+}
+
+Result Mlx90393::reset_start() {
   Result r = exit_mode();
   if (r != Result::kOk) return r;
-  r = reset();
+  const uint8_t cmd = kCmdReset;
+  uint8_t st = 0;
+  r = command(&cmd, 1, &st, 1);
+  reset_status_ = st;
+  return r;
+}
+
+Result Mlx90393::configure(const Settings& s) {
+  if (!settings_valid(s)) return Result::kInvalidSettings;
+  uint16_t reg0 = 0;
+  const Result r = read_register(kReg0, &reg0);
   if (r != Result::kOk) return r;
-  uint16_t reg0 = 0, reg2 = 0;
+  if (((reset_status_ | last_status_) & kStatusReset) == 0) return Result::kNoResetFlag;
+  return write_settings(s);
+}
+
+Result Mlx90393::reconfigure(const Settings& s) {
+  if (!settings_valid(s)) return Result::kInvalidSettings;
+  const Result r = exit_mode();
+  if (r != Result::kOk) return r;
+  return write_settings(s);
+}
+
+Result Mlx90393::write_settings(const Settings& s) {
+  Result r;
+  uint16_t reg0 = 0, reg1 = 0, reg2 = 0;
   if ((r = read_register(kReg0, &reg0)) != Result::kOk) return r;
+  if ((r = read_register(kReg1, &reg1)) != Result::kOk) return r;
   if ((r = read_register(kReg2, &reg2)) != Result::kOk) return r;
   const uint16_t want0 = reg0_with(reg0, s);
+  const uint16_t want1 = reg1_for_burst(reg1);
   const uint16_t want2 = reg2_with(reg2, s);
   if ((r = write_register(kReg0, want0)) != Result::kOk) return r;
+  if ((r = write_register(kReg1, want1)) != Result::kOk) return r;
   if ((r = write_register(kReg2, want2)) != Result::kOk) return r;
   if ((r = read_register(kReg0, &reg0)) != Result::kOk) return r;
+  if ((r = read_register(kReg1, &reg1)) != Result::kOk) return r;
   if ((r = read_register(kReg2, &reg2)) != Result::kOk) return r;
-  if (reg0 != want0 || reg2 != want2) return Result::kVerifyMismatch;
+  if (reg0 != want0 || reg1 != want1 || reg2 != want2) return Result::kVerifyMismatch;
   settings_ = settings_from(reg0, reg2);
   return Result::kOk;
 }
 
 Result Mlx90393::start_single(uint8_t zyxt) {
   const uint8_t cmd = static_cast<uint8_t>(kCmdStartSingle | (zyxt & 0x0F));
+  uint8_t st = 0;
+  return command(&cmd, 1, &st, 1);
+}
+
+Result Mlx90393::start_burst(uint8_t zyxt) {
+  const uint8_t cmd = static_cast<uint8_t>(kCmdStartBurst | (zyxt & 0x0F));
   uint8_t st = 0;
   return command(&cmd, 1, &st, 1);
 }

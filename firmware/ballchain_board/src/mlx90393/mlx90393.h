@@ -7,13 +7,24 @@
 // measurement, 0x10 error, 0x08 single-bit error corrected, 0x04 reset,
 // D1:D0 = reply words - 1). RM returns status then T, X, Y, Z (the selected
 // ones), big-endian. Register 0x00: HALLCONF[3:0], GAIN_SEL[6:4];
-// 0x02: OSR[1:0], DIG_FILT[4:2], RES_X[6:5], RES_Y[8:7], RES_Z[10:9],
-// OSR2[12:11]. Conversion per axis 67 + 64 * 2^OSR * (2 + 2^DIG_FILT) us;
-// (OSR, DIG_FILT) = (0,0), (0,1), (1,0) are illegal with HALLCONF 0xC.
-// Wait 1.5 ms after RT.
+// 0x01: BURST_DATA_RATE[5:0], BURST_SEL[9:6], TCMP_EN[10], EXT_TRG[11],
+// WOC_DIFF[12]; 0x02: OSR[1:0], DIG_FILT[4:2], RES_X[6:5], RES_Y[8:7],
+// RES_Z[10:9], OSR2[12:11]. (OSR, DIG_FILT) = (0,0), (0,1), (1,0) are
+// illegal with HALLCONF 0xC. Wait 1.5 ms after RT; RT answers with the RS
+// bit (0x04), which the next command's status still shows.
+//
+// Timing (datasheet "timing specification"): a measurement is the whole
+// sequence T_STBY + T_ACTIVE + m * T_CONVM (+ T_CONVT) + T_CONV_END, with
+// T_STBY 220 us, T_ACTIVE 360 us, T_CONV_END 100 us, T_CONVM = 67 + 64 *
+// 2^OSR * (2 + 2^DIG_FILT) us per magnetic axis, T_CONVT = 67 + 192 * 2^OSR2
+// us: 2033 us for XYZ at OSR 0, DIG_FILT 2. In burst mode with
+// BURST_DATA_RATE 0 the sequence repeats back to back. An RM before the
+// conversion is done answers ERROR.
 //
 // Contract: no allocation, no exceptions, every operation returns a Result;
-// bus time only (plus 1.6 ms in begin()). One object per sensor.
+// bus time only (begin() also waits the 1.5 ms reset time; reset_start() and
+// configure() split it for callers that must not block). One object per
+// sensor.
 #pragma once
 
 #include <stdint.h>
@@ -50,6 +61,10 @@ enum StatusBit : uint8_t {
 
 /// Time to wait after RT before the next command, microseconds (datasheet 1.5 ms).
 constexpr uint16_t kResetWait_us = 1500;
+/// Datasheet measurement sequence around the conversions, microseconds.
+constexpr uint16_t kStandby_us = 220;        ///< T_STBY: IDLE to STBY
+constexpr uint16_t kActive_us = 360;         ///< T_ACTIVE: STBY to ACTIVE
+constexpr uint16_t kConversionEnd_us = 100;  ///< T_CONV_END: end of the analog active mode
 
 /// Measurement settings. Defaults: the fastest legal filter at HALLCONF 0xC
 /// (OSR 0, DIG_FILT 2: 451 us per axis, 1.35 ms for x, y, z, which keeps the
@@ -69,9 +84,17 @@ bool settings_valid(const Settings& s);
 /// Conversion time for the axes in `zyxt` (x, y, z only; T is not timed
 /// here), microseconds: n_axes * (67 + 64 * 2^OSR * (2 + 2^DIG_FILT)).
 uint32_t conversion_time_us(const Settings& s, uint8_t zyxt);
+/// The whole measurement for the x, y, z axes in `zyxt`: T_STBY + T_ACTIVE +
+/// conversion_time_us() + T_CONV_END (T is not measured by this firmware).
+/// The time from SM (or SB) to the data, and the burst period.
+uint32_t measurement_time_us(const Settings& s, uint8_t zyxt);
 /// Register words holding `s`, keeping the other bits of `reg0`/`reg2`.
 uint16_t reg0_with(uint16_t reg0, const Settings& s);
 uint16_t reg2_with(uint16_t reg2, const Settings& s);
+/// Register 1 for back-to-back burst conversions of x, y, z: BURST_DATA_RATE
+/// 0, BURST_SEL zyx, TCMP_EN, EXT_TRG and WOC_DIFF off; COMM_MODE and
+/// TRIG_INT kept.
+uint16_t reg1_for_burst(uint16_t reg1);
 /// Settings fields read back from register words.
 Settings settings_from(uint16_t reg0, uint16_t reg2);
 
@@ -82,7 +105,8 @@ enum class Result : uint8_t {
   kTimeout,          ///< bus timeout
   kStatusError,      ///< status byte had ERROR set, or wrong reply size
   kVerifyMismatch,   ///< register read-back differs from what was written
-  kInvalidSettings   ///< settings_valid() is false; nothing was sent
+  kInvalidSettings,  ///< settings_valid() is false; nothing was sent
+  kNoResetFlag       ///< after RT, neither RT's answer nor the next one had RS set
 };
 
 struct RawSample {
@@ -94,15 +118,27 @@ class Mlx90393 {
  public:
   Mlx90393(I2cBus& bus, uint8_t address) : bus_(bus), address_(address) {}
 
-  /// EX, RT, wait 1.6 ms, then write GAIN_SEL/HALLCONF (reg 0) and OSR,
-  /// DIG_FILT, RES (reg 2) by read-modify-write, and read both back.
+  /// reset_start(), wait kResetWait_us + 100 us, configure(s).
   Result begin(const Settings& s);
+  /// EX then RT. The sensor takes commands again kResetWait_us later.
+  Result reset_start();
+  /// After reset_start() and its wait: checks that the reset was
+  /// acknowledged (RS bit), then writes GAIN_SEL/HALLCONF (reg 0), the burst
+  /// setup (reg 1, reg1_for_burst) and OSR, DIG_FILT, RES (reg 2) by
+  /// read-modify-write, and reads all three back.
+  Result configure(const Settings& s);
+  /// As configure(s) without the reset: EX first (leaves burst mode), then
+  /// the register writes and read-back. For a settings change at run time.
+  Result reconfigure(const Settings& s);
   /// SM for `zyxt`.
   Result start_single(uint8_t zyxt = kAxisXYZ);
-  /// RM for x, y, z; checks the status byte (no ERROR, 3 words).
+  /// SB for `zyxt`: conversions back to back until EX or RT.
+  Result start_burst(uint8_t zyxt = kAxisXYZ);
+  /// RM for x, y, z; checks the status byte (no ERROR, 3 words). kStatusError
+  /// with the ERROR bit in last_status() is also the sensor's answer to an
+  /// RM before its conversion is done.
   Result read_xyz(RawSample* out);
   Result exit_mode();
-  Result reset();
   Result read_register(uint8_t reg, uint16_t* value);
   Result write_register(uint8_t reg, uint16_t value);
 
@@ -118,11 +154,13 @@ class Mlx90393 {
   /// Writes `n` command bytes, reads `reply_n` bytes (status first).
   Result command(const uint8_t* cmd, uint8_t n, uint8_t* reply, uint8_t reply_n);
   Result from_bus(BusResult r);
+  Result write_settings(const Settings& s);
 
   I2cBus& bus_;
   uint8_t address_;
   uint8_t last_status_ = 0;
   uint8_t last_bus_code_ = 0;
+  uint8_t reset_status_ = 0;  // RT's answer
   Settings settings_;
 };
 

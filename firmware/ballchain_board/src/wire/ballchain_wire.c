@@ -7,13 +7,23 @@
 
 #include <string.h>
 
+#ifdef __AVR__
+#include <util/crc16.h>
+#endif
+
 uint16_t ballchain_wire_crc16_byte(uint16_t crc, uint8_t byte) {
+#ifdef __AVR__
+  /* avr-libc's hand-written CRC-CCITT step (poly 0x1021, MSB first): the
+   * same function in ~20 cycles instead of ~100 for the bit loop. */
+  return _crc_xmodem_update(crc, byte);
+#else
   uint8_t bit;
   crc = (uint16_t)(crc ^ ((uint16_t)byte << 8));
   for (bit = 0; bit < 8; ++bit) {
     crc = (crc & 0x8000u) ? (uint16_t)((crc << 1) ^ 0x1021u) : (uint16_t)(crc << 1);
   }
   return crc;
+#endif
 }
 
 uint16_t ballchain_wire_crc16(uint16_t crc, const uint8_t* data, size_t n) {
@@ -298,6 +308,10 @@ static uint8_t pack_res(uint8_t x, uint8_t y, uint8_t z) {
   return (uint8_t)((x & 3u) | ((y & 3u) << 2) | ((z & 3u) << 4));
 }
 
+/* Sample layout: address, status, mlx_status, GAIN_SEL << 4 | HALLCONF,
+ * packed RES, OSR | DIG_FILT << 2, raw x, y, z (u16), sample_utime (u32). */
+#define SAMPLE_SIZE 16u
+
 size_t ballchain_wire_pack_data(const ballchain_wire_data_t* d, uint8_t* payload, size_t capacity) {
   size_t n = d->num_sensors, i;
   uint8_t* p = payload;
@@ -306,16 +320,18 @@ size_t ballchain_wire_pack_data(const ballchain_wire_data_t* d, uint8_t* payload
   put_u32(p + 4, d->board_utime);
   p[8] = (uint8_t)n;
   p += 9;
-  for (i = 0; i < n; ++i, p += 11) {
+  for (i = 0; i < n; ++i, p += SAMPLE_SIZE) {
     const ballchain_wire_sample_t* s = &d->sensors[i];
     p[0] = s->address;
     p[1] = s->status;
     p[2] = s->mlx_status;
     p[3] = (uint8_t)(((s->gain_sel & 7u) << 4) | (s->hallconf & 15u));
     p[4] = pack_res(s->res_x, s->res_y, s->res_z);
-    put_u16(p + 5, s->raw_x);
-    put_u16(p + 7, s->raw_y);
-    put_u16(p + 9, s->raw_z);
+    p[5] = (uint8_t)((s->osr & 3u) | ((s->dig_filt & 7u) << 2));
+    put_u16(p + 6, s->raw_x);
+    put_u16(p + 8, s->raw_y);
+    put_u16(p + 10, s->raw_z);
+    put_u32(p + 12, s->sample_utime);
   }
   return BALLCHAIN_WIRE_DATA_SIZE(n);
 }
@@ -331,7 +347,7 @@ int ballchain_wire_unpack_data(const uint8_t* payload, size_t len, ballchain_wir
   d->board_utime = get_u32(p + 4);
   d->num_sensors = (uint8_t)n;
   p += 9;
-  for (i = 0; i < n; ++i, p += 11) {
+  for (i = 0; i < n; ++i, p += SAMPLE_SIZE) {
     ballchain_wire_sample_t* s = &d->sensors[i];
     s->address = p[0];
     s->status = p[1];
@@ -341,9 +357,12 @@ int ballchain_wire_unpack_data(const uint8_t* payload, size_t len, ballchain_wir
     s->res_x = (uint8_t)(p[4] & 3u);
     s->res_y = (uint8_t)((p[4] >> 2) & 3u);
     s->res_z = (uint8_t)((p[4] >> 4) & 3u);
-    s->raw_x = get_u16(p + 5);
-    s->raw_y = get_u16(p + 7);
-    s->raw_z = get_u16(p + 9);
+    s->osr = (uint8_t)(p[5] & 3u);
+    s->dig_filt = (uint8_t)((p[5] >> 2) & 7u);
+    s->raw_x = get_u16(p + 6);
+    s->raw_y = get_u16(p + 8);
+    s->raw_z = get_u16(p + 10);
+    s->sample_utime = get_u32(p + 12);
   }
   return 1;
 }
@@ -363,7 +382,7 @@ size_t ballchain_wire_pack_info(const ballchain_wire_info_t* d, uint8_t* payload
   p[16] = (uint8_t)n;
   p[17] = 0;
   p += 18;
-  for (i = 0; i < n; ++i, p += 7) {
+  for (i = 0; i < n; ++i, p += 9) {
     const ballchain_wire_info_sensor_t* s = &d->sensors[i];
     p[0] = s->address;
     p[1] = s->status;
@@ -372,6 +391,7 @@ size_t ballchain_wire_pack_info(const ballchain_wire_info_t* d, uint8_t* payload
     p[4] = pack_res(s->res_x, s->res_y, s->res_z);
     p[5] = s->osr;
     p[6] = s->dig_filt;
+    put_u16(p + 7, s->period_us);
   }
   return BALLCHAIN_WIRE_INFO_SIZE(n);
 }
@@ -394,7 +414,7 @@ int ballchain_wire_unpack_info(const uint8_t* payload, size_t len, ballchain_wir
   d->num_sensors = (uint8_t)n;
   d->reserved = p[17];
   p += 18;
-  for (i = 0; i < n; ++i, p += 7) {
+  for (i = 0; i < n; ++i, p += 9) {
     ballchain_wire_info_sensor_t* s = &d->sensors[i];
     s->address = p[0];
     s->status = p[1];
@@ -405,6 +425,7 @@ int ballchain_wire_unpack_info(const uint8_t* payload, size_t len, ballchain_wir
     s->res_z = (uint8_t)((p[4] >> 4) & 3u);
     s->osr = p[5];
     s->dig_filt = p[6];
+    s->period_us = get_u16(p + 7);
   }
   return 1;
 }
@@ -429,6 +450,51 @@ int ballchain_wire_unpack_error(const uint8_t* payload, size_t len, ballchain_wi
   d->detail = payload[10];
   d->failures = payload[11];
   return 1;
+}
+
+size_t ballchain_wire_pack_settings(const ballchain_wire_settings_t* d, uint8_t* payload, size_t capacity) {
+  if (capacity < BALLCHAIN_WIRE_SETTINGS_SIZE) return 0;
+  payload[0] = d->address;
+  payload[1] = (uint8_t)(((d->gain_sel & 7u) << 4) | (d->hallconf & 15u));
+  payload[2] = pack_res(d->res_x, d->res_y, d->res_z);
+  payload[3] = d->osr;
+  payload[4] = d->dig_filt;
+  payload[5] = 0; /* reserved */
+  return BALLCHAIN_WIRE_SETTINGS_SIZE;
+}
+
+int ballchain_wire_unpack_settings(const uint8_t* payload, size_t len, ballchain_wire_settings_t* d) {
+  if (len < BALLCHAIN_WIRE_SETTINGS_SIZE) return 0;
+  d->address = payload[0];
+  d->gain_sel = (uint8_t)((payload[1] >> 4) & 7u);
+  d->hallconf = (uint8_t)(payload[1] & 15u);
+  d->res_x = (uint8_t)(payload[2] & 3u);
+  d->res_y = (uint8_t)((payload[2] >> 2) & 3u);
+  d->res_z = (uint8_t)((payload[2] >> 4) & 3u);
+  d->osr = payload[3];
+  d->dig_filt = payload[4];
+  return 1;
+}
+
+int ballchain_wire_settings_allowed(const ballchain_wire_settings_t* s) {
+  if (s->gain_sel > 7 || s->hallconf != 0x0C || s->res_x > 3 || s->res_y > 3 || s->res_z > 3 || s->osr > 3 ||
+      s->dig_filt > 7) {
+    return 0;
+  }
+  /* Datasheet: not allowed at HALLCONF 0xC. */
+  if ((s->osr == 0 && s->dig_filt < 2) || (s->osr == 1 && s->dig_filt == 0)) return 0;
+  return 1;
+}
+
+int ballchain_wire_raw_saturated(uint16_t raw, uint8_t res) {
+  switch (res) {
+    case 2:
+      return raw == 0x0000u || raw == 0xFFFFu;
+    case 3:
+      return raw == 0x0000u || raw == 0x7FFFu;
+    default:
+      return raw == 0x7FFFu || raw == 0x8000u;
+  }
 }
 
 /* ---- counts to tesla ---- */

@@ -32,7 +32,7 @@ extern "C" {
 
 #define BALLCHAIN_WIRE_SYNC0 0xBAu
 #define BALLCHAIN_WIRE_SYNC1 0x11u
-#define BALLCHAIN_WIRE_VERSION 1u
+#define BALLCHAIN_WIRE_VERSION 2u
 /** sync0 sync1 version type length */
 #define BALLCHAIN_WIRE_HEADER_SIZE 5u
 #define BALLCHAIN_WIRE_CRC_SIZE 2u
@@ -49,7 +49,8 @@ enum {
   BALLCHAIN_WIRE_TYPE_INFO = 0x02,  /**< firmware version and settings */
   BALLCHAIN_WIRE_TYPE_ERROR = 0x03, /**< a sensor is missing or failing */
   BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO = 0x10, /**< empty payload: send INFO now */
-  BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS = 0x11 /**< empty payload: re-initialise every sensor */
+  BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS = 0x11, /**< empty payload: re-initialise every sensor */
+  BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS = 0x12 /**< ballchain_wire_settings_t: answered by INFO, or ERROR if refused */
 };
 
 /** Per-sensor status in data and info frames (0 = ok, as raw_field_t). */
@@ -58,7 +59,10 @@ enum {
   BALLCHAIN_SENSOR_MISSING = 1,     /**< no ACK on its address (absent, unpowered) */
   BALLCHAIN_SENSOR_BUS_ERROR = 2,   /**< I2C timeout or data NACK */
   BALLCHAIN_SENSOR_DEVICE_ERROR = 3,/**< the sensor's status byte had ERROR set */
-  BALLCHAIN_SENSOR_CONFIG_ERROR = 4 /**< register read-back differs from what was written */
+  BALLCHAIN_SENSOR_CONFIG_ERROR = 4,/**< register read-back differs from what was written */
+  /* 5 is the host's "unsupported settings" (raw_field_t); never sent by a board. */
+  BALLCHAIN_SENSOR_SATURATED = 6,   /**< an axis at the limit of its counts: the field is beyond the range */
+  BALLCHAIN_SENSOR_NO_SAMPLE = 7    /**< working, but no conversion finished in time for this frame */
 };
 
 /** Error codes of an error frame (what failed). */
@@ -68,7 +72,9 @@ enum {
   BALLCHAIN_ERROR_BUS = 3,            /**< data NACK or other Wire error */
   BALLCHAIN_ERROR_STATUS = 4,         /**< status byte ERROR bit set */
   BALLCHAIN_ERROR_CONFIG_VERIFY = 5,  /**< read-back mismatch after a register write */
-  BALLCHAIN_ERROR_RECOVERED = 6       /**< the sensor works again after a retry */
+  BALLCHAIN_ERROR_RECOVERED = 6,      /**< the sensor works again after a retry */
+  BALLCHAIN_ERROR_BAD_SETTINGS = 7,   /**< a SET_SETTINGS command was refused; the old settings stay */
+  BALLCHAIN_ERROR_BUS_CLEARED = 8     /**< SDA was held low: 9 SCL pulses and a STOP were sent */
 };
 
 /* ---- CRC ---------------------------------------------------------------- */
@@ -136,7 +142,7 @@ typedef struct {
  * decides the longest frame accepted; the host uses MAX_PAYLOAD, the
  * firmware a few bytes for commands). Treat the fields as read-only.
  *
- * Resynchronisation: a false header (garbage that reads BA 11 01 t len, or
+ * Resynchronisation: a false header (garbage that reads BA 11 02 t len, or
  * a frame whose length byte was hit) takes the next `len` + 2 bytes as its
  * own. So that it cannot swallow the good frames inside them, a second
  * candidate (`ahead`) hunts for the next sync word in every byte after the
@@ -187,7 +193,7 @@ ballchain_wire_status_t ballchain_wire_decoder_push(ballchain_wire_decoder_t* de
  * the struct is invalid); unpack_* return 1 on success, 0 when the payload is
  * shorter than its declared content or a count is out of range. */
 
-/** One sensor's sample in a data frame (11 bytes on the wire). */
+/** One sensor's sample in a data frame (16 bytes on the wire). */
 typedef struct {
   uint8_t address;     /**< 7-bit I2C address */
   uint8_t status;      /**< BALLCHAIN_SENSOR_* */
@@ -195,39 +201,42 @@ typedef struct {
   uint8_t gain_sel;    /**< GAIN_SEL 0..7 (register 0x00 bits 6:4) */
   uint8_t hallconf;    /**< HALLCONF 0..15 (register 0x00 bits 3:0) */
   uint8_t res_x, res_y, res_z; /**< RES_* 0..3 (register 0x02) */
+  uint8_t osr, dig_filt;       /**< OSR 0..3, DIG_FILT 0..7 (register 0x02) of this conversion */
   uint16_t raw_x, raw_y, raw_z; /**< words exactly as the sensor sent them */
+  uint32_t sample_utime; /**< board micros() at the end of this conversion; wraps */
 } ballchain_wire_sample_t;
 
-/** Data frame payload: 9 + 11 * num_sensors bytes. */
+/** Data frame payload: 9 + 16 * num_sensors bytes. */
 typedef struct {
   uint32_t seq;          /**< +1 per data frame, from 0 at reset; wraps */
-  uint32_t board_utime;  /**< board micros() at the start of the measurement; wraps */
+  uint32_t board_utime;  /**< board micros() when the frame was closed (after its last read); wraps */
   uint8_t num_sensors;
   ballchain_wire_sample_t sensors[BALLCHAIN_WIRE_MAX_SENSORS];
 } ballchain_wire_data_t;
-#define BALLCHAIN_WIRE_DATA_SIZE(n) (9u + 11u * (n))
+#define BALLCHAIN_WIRE_DATA_SIZE(n) (9u + 16u * (n))
 
-/** One sensor's settings in an info frame (7 bytes on the wire). */
+/** One sensor's settings in an info frame (9 bytes on the wire). */
 typedef struct {
   uint8_t address;
   uint8_t status;   /**< BALLCHAIN_SENSOR_* */
   uint8_t gain_sel, hallconf, res_x, res_y, res_z;
   uint8_t osr, dig_filt; /**< register 0x02 OSR[1:0], DIG_FILT[4:2] */
+  uint16_t period_us;    /**< time between two conversions at these settings (datasheet sequence) */
 } ballchain_wire_info_sensor_t;
 
-/** Info frame payload: 18 + 7 * num_sensors bytes. */
+/** Info frame payload: 18 + 9 * num_sensors bytes. */
 typedef struct {
   uint8_t fw_major, fw_minor, fw_patch;
   uint8_t protocol_version;
   uint32_t uart_baud;
   uint16_t i2c_khz;
-  uint16_t conversion_us;  /**< waited after SM before RM */
+  uint16_t conversion_us;  /**< the longest period_us of the sensors: one DATA frame per this time */
   uint32_t board_utime;
   uint8_t num_sensors;
   uint8_t reserved;        /**< 0 */
   ballchain_wire_info_sensor_t sensors[BALLCHAIN_WIRE_MAX_SENSORS];
 } ballchain_wire_info_t;
-#define BALLCHAIN_WIRE_INFO_SIZE(n) (18u + 7u * (n))
+#define BALLCHAIN_WIRE_INFO_SIZE(n) (18u + 9u * (n))
 
 /** Error frame payload: 12 bytes. */
 typedef struct {
@@ -239,6 +248,32 @@ typedef struct {
   uint8_t failures;     /**< consecutive failures, saturates at 255 */
 } ballchain_wire_error_t;
 #define BALLCHAIN_WIRE_ERROR_SIZE 12u
+
+/** CMD_SET_SETTINGS payload, 6 bytes: address, GAIN_SEL << 4 | HALLCONF,
+ *  packed RES (as in DATA), OSR, DIG_FILT, 0. The settings of one sensor, or of
+ *  every sensor when address is 0. The board refuses (ERROR
+ *  BALLCHAIN_ERROR_BAD_SETTINGS, old settings kept) what
+ *  ballchain_wire_settings_allowed() refuses. */
+typedef struct {
+  uint8_t address;  /**< 7-bit I2C address, 0 = every sensor */
+  uint8_t gain_sel, hallconf, res_x, res_y, res_z, osr, dig_filt;
+} ballchain_wire_settings_t;
+#define BALLCHAIN_WIRE_SETTINGS_SIZE 6u
+
+size_t ballchain_wire_pack_settings(const ballchain_wire_settings_t* d, uint8_t* payload, size_t capacity);
+int ballchain_wire_unpack_settings(const uint8_t* payload, size_t len, ballchain_wire_settings_t* d);
+/**
+ * 1 when the MLX90393 accepts these settings and the host can convert their
+ * counts: fields in range, HALLCONF 0xC, and not one of the (OSR, DIG_FILT)
+ * pairs the datasheet forbids at HALLCONF 0xC: (0,0), (0,1), (1,0).
+ */
+int ballchain_wire_settings_allowed(const ballchain_wire_settings_t* s);
+/**
+ * 1 when a raw word sits at the limit of its RES's range (RES 0/1: 0x7FFF or
+ * 0x8000; RES 2: 0x0000 or 0xFFFF; RES 3: 0x0000 or 0x7FFF): the field is
+ * beyond what this setting measures and the word is not a reading.
+ */
+int ballchain_wire_raw_saturated(uint16_t raw, uint8_t res);
 
 size_t ballchain_wire_pack_data(const ballchain_wire_data_t* d, uint8_t* payload, size_t capacity);
 int ballchain_wire_unpack_data(const uint8_t* payload, size_t len, ballchain_wire_data_t* d);
