@@ -1,4 +1,4 @@
-# Headless build of the sketch with Debian's arduino-mk (DESIGN.md section 5).
+# Headless build of the sketch with Debian's arduino-mk (firmware/README.md).
 #   make -C firmware/ballchain_board OBJDIR=/tmp/ballchain_fw
 # CMake's target ballchain_firmware runs this with OBJDIR in the build tree.
 # The Arduino IDE ignores this file and builds the same sources.
@@ -6,6 +6,7 @@ ARDUINO_DIR   ?= /usr/share/arduino
 ARDMK_DIR     ?= /usr/share/arduino
 AVR_TOOLS_DIR ?= /usr
 BOARD_TAG      = uno
+# No library: the TWI driver is src/board/twi_bus.cpp (not Wire).
 ARDUINO_LIBS   =
 OBJDIR        ?= build-$(BOARD_TAG)
 TARGET         = ballchain_board
@@ -17,11 +18,14 @@ LOCAL_CPP_SRCS = $(wildcard src/*/*.cpp)
 CFLAGS_STD    = -std=gnu99
 CXXFLAGS_STD  = -std=gnu++11
 CXXFLAGS     += -DDECIMAL_DIG=__DECIMAL_DIG__ -Wall -Wextra
+# -MP: a phony target per header in the .d files, so a header that is
+# removed or renamed does not break an incremental build.
+CPPFLAGS     += -MP
 CFLAGS       += -Wall -Wextra
 
 include $(ARDMK_DIR)/Arduino.mk
 
-# The Arduino core and the Wire library are third-party: -w for their
+# The Arduino core is third-party: -w for its
 # objects only (Debian's core warns about prog_char, new.cpp's unused `tag`
 # and an empty declaration in twi.c). The sketch and src/ keep -Wall -Wextra.
 $(OBJDIR)/core/%.o: CPPFLAGS += -w

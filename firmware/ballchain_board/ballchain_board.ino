@@ -61,7 +61,7 @@ enum class Phase : uint8_t {
 
 struct Sensor {
   Phase phase = Phase::kResetting;
-  uint8_t status = BALLCHAIN_SENSOR_MISSING;  // last known, reported while not live
+  uint8_t status = BALLCHAIN_SENSOR_NO_SAMPLE;  // last failure, reported while not live
   uint8_t failures = 0;       // consecutive, saturating
   bool failed_before = false; // for the RECOVERED report
   uint32_t since_us = 0;      // kResetting: RT time
@@ -385,8 +385,8 @@ void maybe_send_frame() {
     const Sensor& st = sensors[i];
     ballchain_wire_sample_t& s = frame.sensors[i];
     s.address = kAddresses[i];
-    // Not live: its last failure (MISSING until it first answers); live, or
-    // restarted by new settings: no sample.
+    // Not live: its last failure; live, starting up or restarted by new
+    // settings: no sample.
     s.status = st.status == BALLCHAIN_SENSOR_OK || st.phase == Phase::kLive
                    ? static_cast<uint8_t>(BALLCHAIN_SENSOR_NO_SAMPLE)
                    : st.status;

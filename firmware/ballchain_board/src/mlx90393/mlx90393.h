@@ -1,6 +1,6 @@
 // Driver for one Melexis MLX90393 3-axis magnetometer on I2C.
 //
-// Datasheet facts used (DESIGN.md section 5): commands SB 0x10|zyxt,
+// Datasheet facts used (MLX90393 datasheet; firmware/README.md): commands SB 0x10|zyxt,
 // SW 0x20|zyxt, SM 0x30|zyxt, RM 0x40|zyxt, RR 0x50 then reg<<2, WR 0x60 then
 // D15..8, D7..0, reg<<2, EX 0x80, HR 0xD0, HS 0xE0, RT 0xF0; every command
 // answers a status byte (0x80 burst, 0x40 wake-on-change, 0x20 single

@@ -1,6 +1,6 @@
 /*
  * ballchain_wire.h: the one definition of the byte stream between the sensor
- * board and the host (DESIGN.md section 5, docs/protocol.md).
+ * board and the host (docs/protocol.md).
  *
  * Compiled unchanged by avr-gcc for the firmware (the Arduino IDE builds the
  * sketch's src/ folder) and by the host compilers (CMake target
