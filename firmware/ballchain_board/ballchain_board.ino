@@ -46,9 +46,10 @@ constexpr uint16_t kResetMargin_us = 100;
 // conversion lies within the last step, so its time is the retry's minus
 // half a step.
 constexpr uint16_t kNotReadyRetry_us = 40;
-// A one-byte command's write (START, address, command, STOP: 20 bit times at
-// 400 kHz): its conversions start at the STOP.
-constexpr uint16_t kCommandWrite_us = 50;
+// Each "not ready" answer lengthens that sensor's period by this much (up to
+// a quarter more than the datasheet's), so a sensor whose oscillator is slow
+// is soon read only after its conversions end.
+constexpr uint16_t kPeriodStep_us = 8;
 constexpr uint16_t kTxStall_us = 1000;
 
 // Where a sensor is in its life cycle.
@@ -68,7 +69,8 @@ struct Sensor {
   uint32_t due_us = 0;        // kStarting/kLive: predicted end of the next conversion
   uint32_t not_ready_since_us = 0;  // first "not ready" answer for this conversion
   bool not_ready = false;
-  uint16_t period_us = 0;     // measurement_time_us() of `settings`
+  uint16_t nominal_period_us = 0;  // measurement_time_us() of the settings in force
+  uint16_t period_us = 0;     // nominal, lengthened by "not ready" answers
   uint32_t retry_ms = 0;
   mlx90393::Settings settings;  // requested (defaults documented in mlx90393.h)
 };
@@ -239,15 +241,17 @@ void start_reset(uint8_t i) {
 // Burst with the settings in force; the first result is one period away.
 void start_burst(uint8_t i) {
   Sensor& st = sensors[i];
-  const uint32_t sb_us = micros();
   const mlx90393::Result r = devices[i].start_burst(mlx90393::kAxisXYZ);
   if (r != mlx90393::Result::kOk) {
     note_failure(i, r);
     if (st.phase != Phase::kDown) go_down(i);
     return;
   }
-  st.period_us = static_cast<uint16_t>(mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ));
-  st.due_us = sb_us + kCommandWrite_us + st.period_us;
+  st.nominal_period_us =
+      static_cast<uint16_t>(mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ));
+  st.period_us = st.nominal_period_us;
+  // The conversions start at the SB's STOP, before its answer was read.
+  st.due_us = bus.last_write_end_us() + st.period_us;
   st.not_ready = false;
   st.phase = Phase::kStarting;
 }
@@ -306,6 +310,7 @@ void read_sensor(uint8_t i, uint32_t now) {
     if (!st.not_ready) st.not_ready_since_us = now;
     st.not_ready = true;
     st.due_us = now + kNotReadyRetry_us;
+    if (st.period_us < st.nominal_period_us + st.nominal_period_us / 4u) st.period_us += kPeriodStep_us;
     return;
   }
   if (r != mlx90393::Result::kOk) {
@@ -471,8 +476,9 @@ void setup() {
   ballchain_wire_decoder_init(&rx_decoder, rx_payload, sizeof rx_payload);
   delay(5);  // MLX90393 power-up
   for (uint8_t i = 0; i < kNumSensors; ++i) {
-    sensors[i].period_us =
+    sensors[i].nominal_period_us =
         static_cast<uint16_t>(mlx90393::measurement_time_us(sensors[i].settings, mlx90393::kAxisXYZ));
+    sensors[i].period_us = sensors[i].nominal_period_us;
   }
   reset_all();
   send_info();

@@ -96,7 +96,9 @@ void TwiBus::enable() {
 }
 
 mlx90393::BusResult TwiBus::write(uint8_t address, const uint8_t* data, uint8_t n) {
-  return run(static_cast<uint8_t>(address << 1 | TW_WRITE), const_cast<uint8_t*>(data), n);
+  const mlx90393::BusResult r = run(static_cast<uint8_t>(address << 1 | TW_WRITE), const_cast<uint8_t*>(data), n);
+  last_write_end_us_ = micros();
+  return r;
 }
 
 mlx90393::BusResult TwiBus::read(uint8_t address, uint8_t* data, uint8_t n) {

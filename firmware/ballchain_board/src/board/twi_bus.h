@@ -33,6 +33,9 @@ class TwiBus final : public mlx90393::I2cBus {
 
   /// True once after a bus clear was needed (SDA was held low after a timeout).
   bool take_bus_cleared();
+  /// micros() when the last write() had sent its STOP: the moment a command
+  /// (SB, SM) starts its measurement in the slave.
+  uint32_t last_write_end_us() const { return last_write_end_us_; }
 
  private:
   mlx90393::BusResult run(uint8_t sla, uint8_t* data, uint8_t n);
@@ -43,4 +46,5 @@ class TwiBus final : public mlx90393::I2cBus {
   uint16_t timeout_us_ = 2000;
   IdleHook idle_ = nullptr;
   bool cleared_ = false;
+  uint32_t last_write_end_us_ = 0;
 };
