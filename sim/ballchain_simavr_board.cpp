@@ -3,7 +3,7 @@
 // so ballchain_server can read a faithful simulated board.
 //
 //   ballchain_simavr_board --setup FILE [--phi-deg A --psi-deg B]
-//       [--trajectory static|sweep] [--sweep-period-s T] [--noise-uT S]
+//       [--trajectory static|sweep] [--sweep-period-s T] [--noise-uT S | --datasheet-noise]
 //       [--earth-uT X,Y,Z] [--seed N] [--elf PATH] [--no-realtime]
 //       [--duration-s D]
 //
@@ -43,7 +43,7 @@ int main(int argc, char** argv) {
   double phi_deg = 0, psi_deg = 0, noise_uT = 0, sweep_period_s = 10, duration_s = 0;
   std::vector<double> earth_uT = {0, 0, 0};
   uint32_t seed = 1;
-  bool no_realtime = false;
+  bool no_realtime = false, datasheet_noise = false;
   app.add_option("--setup", setup_path, "setup YAML (sensors, chain, base pose)")->required();
   app.add_option("--phi-deg", phi_deg, "bending plane, degrees");
   app.add_option("--psi-deg", psi_deg, "bending angle, degrees");
@@ -51,6 +51,8 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"static", "sweep"}));
   app.add_option("--sweep-period-s", sweep_period_s, "seconds per sweep turn")->check(CLI::PositiveNumber);
   app.add_option("--noise-uT", noise_uT, "Gaussian noise per axis, microtesla (sigma)")->check(CLI::NonNegativeNumber);
+  app.add_flag("--datasheet-noise", datasheet_noise,
+               "noise with the MLX90393 datasheet's sigma for the OSR/DIG_FILT in force (instead of --noise-uT)");
   app.add_option("--earth-uT", earth_uT, "background field in every sensor frame, microtesla")->expected(3)->delimiter(',');
   app.add_option("--seed", seed, "noise seed");
   app.add_option("--elf", elf, "firmware ELF");
@@ -89,6 +91,7 @@ int main(int argc, char** argv) {
   for (int j = 0; j < board->num_sensors(); ++j) {
     board->sensor(j).set_field_source([&field, j](double t) { return field.field_T(j, t); });
     board->sensor(j).set_noise_T(noise_uT * 1e-6);
+    board->sensor(j).set_datasheet_noise(datasheet_noise);
   }
 
   int master = -1, slave = -1;

@@ -1,16 +1,20 @@
-// SimavrBoard: see simavr_board.hpp. simavr's TWI master raises an OUTPUT
-// IRQ for START+address, each data byte and STOP; a slave answers
-// synchronously on the INPUT IRQ (ACK bit, or the byte read), as simavr's own
-// i2c_eeprom part does.
+// SimavrBoard: see simavr_board.hpp. The TWI master (ATmega328P datasheet,
+// chapter "2-wire Serial Interface", master transmitter and receiver modes)
+// is emulated here with the bus time of the programmed SCL frequency;
+// simavr's own TWI peripheral only lends its interrupt vector (TWINT is its
+// "raised" flag) and register addresses.
 #include "simavr_board.hpp"
 
 #include <simavr/avr_twi.h>
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
 #include <simavr/sim_elf.h>
+#include <simavr/sim_interrupts.h>
+#include <simavr/sim_io.h>
 
 #include <cstdarg>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <stdexcept>
 
@@ -19,6 +23,17 @@ namespace ballchain::sim {
 namespace {
 constexpr uint32_t kCpuHz = 16000000;
 constexpr uint64_t kUartInjectCycles = 320;  // 20 us between host bytes
+constexpr uint16_t kTccr0b = 0x45;            // Timer0 clock select (micros())
+
+// TWCR bits.
+constexpr uint8_t kTwint = 0x80, kTwea = 0x40, kTwsta = 0x20, kTwsto = 0x10, kTwwc = 0x08, kTwen = 0x04;
+// TWSR status codes (master modes; TWPS in bits 1:0).
+constexpr uint8_t kStStart = 0x08, kStRepStart = 0x10;
+constexpr uint8_t kStMtSlaAck = 0x18, kStMtSlaNack = 0x20, kStMtDataAck = 0x28, kStMtDataNack = 0x30;
+constexpr uint8_t kStMrSlaAck = 0x40, kStMrSlaNack = 0x48, kStMrDataAck = 0x50, kStMrDataNack = 0x58;
+constexpr uint8_t kStNoInfo = 0xF8;
+// Bus time of each operation, in SCL periods.
+constexpr int kStartBits = 1, kByteBits = 9, kStopBits = 1;
 
 // simavr logs to stdout by default; stdout belongs to the tools (`pty: PATH`
 // first). Errors go to stderr, the rest is dropped.
@@ -40,6 +55,9 @@ SimavrBoard::SimavrBoard(const std::string& elf_path, const std::vector<uint8_t>
   if (avr_ == nullptr) throw std::runtime_error("simavr has no atmega328p");
   avr_init(avr_);
   avr_load_firmware(avr_, &fw);
+  // avr_load_firmware copied the flash and EEPROM images.
+  std::free(fw.flash);
+  std::free(fw.eeprom);
   avr_->frequency = kCpuHz;
   avr_->log = 0;
 
@@ -52,8 +70,35 @@ SimavrBoard::SimavrBoard(const std::string& elf_path, const std::vector<uint8_t>
                           this);
   uart_in_ = avr_io_getirq(avr_, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
 
-  avr_irq_register_notify(avr_io_getirq(avr_, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), &SimavrBoard::on_twi, this);
-  twi_in_ = avr_io_getirq(avr_, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
+  // The TWI: take over its control, data and status registers.
+  for (avr_io_t* io = avr_->io_port; io != nullptr; io = io->next) {
+    if (io->kind != nullptr && std::strcmp(io->kind, "twi") == 0) twi_ = reinterpret_cast<avr_twi_t*>(io);
+  }
+  if (twi_ == nullptr) throw std::runtime_error("simavr's atmega328p has no TWI");
+  r_twbr_ = twi_->r_twbr;
+  r_twsr_ = twi_->r_twsr;
+  r_twdr_ = twi_->r_twdr;
+  r_twcr_ = twi_->r_twcr;
+  if (r_twcr_ != 0xBC || r_twdr_ != 0xBB || r_twsr_ != 0xB9 || r_twbr_ != 0xB8 || twi_->twi.vector != 24) {
+    throw std::runtime_error("unexpected TWI register map in simavr's atmega328p");
+  }
+  // TWINT stays set while the ISR runs; software clears it by writing 1.
+  twi_->twi.raise_sticky = 1;
+  auto take = [&](uint16_t addr, avr_io_write_t w) {
+    avr_->io[AVR_DATA_TO_IO(addr)].w.c = w;
+    avr_->io[AVR_DATA_TO_IO(addr)].w.param = this;
+    avr_->io[AVR_DATA_TO_IO(addr)].r.c = nullptr;  // reads return the register
+    avr_->io[AVR_DATA_TO_IO(addr)].r.param = nullptr;
+  };
+  take(r_twcr_, &SimavrBoard::twcr_write);
+  take(r_twdr_, &SimavrBoard::twdr_write);
+  take(r_twsr_, &SimavrBoard::twsr_write);
+  avr_->data[r_twsr_] = kStNoInfo;
+  avr_->data[r_twdr_] = 0xFF;
+
+  // micros() counts from the first write of Timer0's clock select.
+  avr_irq_register_notify(avr_iomem_getirq(avr_, kTccr0b, nullptr, AVR_IOMEM_IRQ_ALL), &SimavrBoard::on_tccr0b,
+                          this);
 
   uint32_t s = seed;
   for (uint8_t a : sensor_addresses) sensors_.push_back(std::make_unique<Mlx90393Model>(a, s++));
@@ -86,43 +131,216 @@ void SimavrBoard::on_uart(avr_irq_t*, uint32_t value, void* param) {
   if (self->sink_) self->sink_(static_cast<uint8_t>(value & 0xFF), self->now_s());
 }
 
-void SimavrBoard::on_twi(avr_irq_t*, uint32_t value, void* param) { static_cast<SimavrBoard*>(param)->twi_message(value); }
+void SimavrBoard::on_tccr0b(avr_irq_t*, uint32_t value, void* param) {
+  auto* self = static_cast<SimavrBoard*>(param);
+  if (self->micros_origin_s_ < 0 && (value & 0x07) != 0) self->micros_origin_s_ = self->now_s();
+}
 
-void SimavrBoard::twi_message(uint32_t value) {
-  avr_twi_msg_irq_t v;
-  v.u.v = value;
-  const double t = now_s();
-  const uint8_t msg = v.u.twi.msg;
-  if (msg & TWI_COND_STOP) {
-    if (selected_ != nullptr) selected_->on_stop(t);
-    selected_ = nullptr;
-  }
-  if (msg & TWI_COND_START) {
-    ++i2c_bytes_;
-    const uint8_t addr7 = static_cast<uint8_t>(v.u.twi.addr >> 1);
-    const bool read = (v.u.twi.addr & 1) != 0;
-    Mlx90393Model* target = nullptr;
-    for (auto& s : sensors_)
-      if (s->address() == addr7) target = s.get();
-    if (selected_ != nullptr && selected_ != target) selected_->on_stop(t);
-    selected_ = nullptr;
-    if (target != nullptr && target->on_start(read, t)) {
-      selected_ = target;
-      avr_raise_irq(twi_in_, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
-    }
+double SimavrBoard::board_time_s(uint32_t us) const {
+  constexpr double kWrap_s = 4294967296e-6;
+  double t = (micros_origin_s_ < 0 ? 0.0 : micros_origin_s_) + us * 1e-6;
+  while (t + kWrap_s <= now_s()) t += kWrap_s;
+  return t;
+}
+
+// ---- TWI master ----
+
+uint32_t SimavrBoard::bit_cycles() const {
+  const uint32_t twbr = avr_->data[r_twbr_];
+  const uint32_t twps = avr_->data[r_twsr_] & 0x03;
+  return 16u + 2u * twbr * (1u << (2 * twps));
+}
+
+double SimavrBoard::scl_hz() const { return static_cast<double>(kCpuHz) / bit_cycles(); }
+
+double SimavrBoard::bus_busy_s() const {
+  return busy_s_ + (bus_owned_ ? now_s() - static_cast<double>(txn_begin_cycle_) / kCpuHz : 0.0);
+}
+
+void SimavrBoard::twi_status(uint8_t status, bool interrupt) {
+  avr_->data[r_twsr_] = static_cast<uint8_t>(status | (avr_->data[r_twsr_] & 0x03));
+  if (interrupt) avr_raise_interrupt(avr_, &twi_->twi);  // sets TWINT, runs the ISR if TWIE
+}
+
+void SimavrBoard::log_event(BusEvent::Kind k, uint8_t byte, bool ack) {
+  if (!bus_log_) return;
+  events_.push_back({k, static_cast<double>(op_begin_cycle_) / kCpuHz, static_cast<double>(op_end_cycle_) / kCpuHz,
+                     byte, ack});
+}
+
+void SimavrBoard::begin_transaction(double) {
+  bus_owned_ = true;
+  txn_begin_cycle_ = op_begin_cycle_;
+  txn_ = BusTransaction{};
+  txn_.t_start_s = static_cast<double>(op_begin_cycle_) / kCpuHz;
+  ++transactions_;
+}
+
+void SimavrBoard::end_transaction(double t_s, bool stopped) {
+  if (!bus_owned_) return;
+  busy_s_ += t_s - txn_.t_start_s;
+  txn_.t_end_s = t_s;
+  txn_.stopped = stopped;
+  if (bus_log_) txns_.push_back(txn_);
+  bus_owned_ = false;
+}
+
+void SimavrBoard::twcr_write(avr_t*, uint16_t, uint8_t v, void* param) { static_cast<SimavrBoard*>(param)->twi_control(v); }
+
+void SimavrBoard::twdr_write(avr_t* avr, uint16_t addr, uint8_t v, void* param) {
+  auto* self = static_cast<SimavrBoard*>(param);
+  const uint8_t twcr = avr->data[self->r_twcr_];
+  if ((twcr & kTwen) && !(twcr & kTwint)) {  // written while TWINT is low: collision, ignored
+    avr->data[self->r_twcr_] = static_cast<uint8_t>(twcr | kTwwc);
     return;
   }
-  if (selected_ == nullptr) return;
-  if (msg & TWI_COND_WRITE) {
-    ++i2c_bytes_;
-    const bool ack = selected_->on_write(v.u.twi.data, t);
-    avr_raise_irq(twi_in_, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, ack ? 1 : 0));
+  avr->data[addr] = v;
+  avr->data[self->r_twcr_] = static_cast<uint8_t>(twcr & ~kTwwc);
+}
+
+void SimavrBoard::twsr_write(avr_t* avr, uint16_t addr, uint8_t v, void*) {
+  // The status bits are read-only; TWPS (1:0) is writable.
+  avr->data[addr] = static_cast<uint8_t>((avr->data[addr] & 0xF8) | (v & 0x03));
+}
+
+void SimavrBoard::twi_control(uint8_t v) {
+  const uint8_t old = avr_->data[r_twcr_];
+  const bool clear_int = (v & kTwint) != 0;  // writing one clears TWINT and starts the next operation
+  uint8_t nv = static_cast<uint8_t>((v & ~(kTwint | kTwwc)) | (old & kTwwc));
+  if (!clear_int) nv = static_cast<uint8_t>(nv | (old & kTwint));
+  if (op_ == TwiOp::kStop) nv = static_cast<uint8_t>(nv | kTwsto);  // until the STOP is on the bus
+  avr_->data[r_twcr_] = nv;
+  if (clear_int) avr_clear_interrupt(avr_, &twi_->twi);
+  if (!(nv & kTwen)) {
+    if (old & kTwen) twi_disable();
+    return;
   }
-  if (msg & TWI_COND_READ) {
-    ++i2c_bytes_;
-    const uint8_t b = selected_->on_read(t);
-    avr_raise_irq(twi_in_, avr_twi_irq_msg(TWI_COND_READ, v.u.twi.addr, b));
+  if (!(old & kTwen)) twi_status(kStNoInfo, false);
+  if (!clear_int || op_ != TwiOp::kNone) return;
+  const uint8_t status = avr_->data[r_twsr_] & 0xF8;
+  if (nv & kTwsto) {
+    op_then_start_ = (nv & kTwsta) != 0;
+    twi_start_op(TwiOp::kStop, kStopBits, 0, false);
+  } else if (nv & kTwsta) {
+    twi_start_op(TwiOp::kStart, kStartBits, 0, false);
+  } else {
+    switch (status) {
+      case kStStart:
+      case kStRepStart:
+        twi_start_op(TwiOp::kAddress, kByteBits, avr_->data[r_twdr_], false);
+        break;
+      case kStMtSlaAck:
+      case kStMtSlaNack:
+      case kStMtDataAck:
+      case kStMtDataNack:
+        twi_start_op(TwiOp::kWrite, kByteBits, avr_->data[r_twdr_], false);
+        break;
+      case kStMrSlaAck:
+      case kStMrDataAck:
+        twi_start_op(TwiOp::kRead, kByteBits, 0, (nv & kTwea) != 0);
+        break;
+      default:  // 0x48, 0x58 need a START or STOP; 0xF8: nothing to do
+        break;
+    }
   }
+}
+
+void SimavrBoard::twi_start_op(TwiOp op, int bits, uint8_t byte, bool ack) {
+  op_ = op;
+  op_byte_ = byte;
+  op_ack_ = ack;
+  // Bus time from the registers at the start of the operation.
+  const uint64_t cycles = static_cast<uint64_t>(bits) * bit_cycles();
+  op_begin_cycle_ = avr_->cycle;
+  op_end_cycle_ = avr_->cycle + cycles;
+  avr_cycle_timer_register(avr_, cycles, &SimavrBoard::twi_done, this);
+}
+
+uint64_t SimavrBoard::twi_done(avr_t*, uint64_t, void* param) {
+  static_cast<SimavrBoard*>(param)->twi_complete();
+  return 0;
+}
+
+void SimavrBoard::twi_complete() {
+  const TwiOp op = op_;
+  op_ = TwiOp::kNone;
+  const double t = static_cast<double>(op_end_cycle_) / kCpuHz;
+  switch (op) {
+    case TwiOp::kStart: {
+      const bool repeated = bus_owned_;
+      if (repeated) {
+        // The repeated START ends the transaction in progress.
+        if (selected_ != nullptr) selected_->on_stop(t);
+        selected_ = nullptr;
+        end_transaction(static_cast<double>(op_begin_cycle_) / kCpuHz, false);
+      }
+      begin_transaction(t);
+      log_event(repeated ? BusEvent::kRepeatedStart : BusEvent::kStart, 0, true);
+      twi_status(repeated ? kStRepStart : kStStart, true);
+      break;
+    }
+    case TwiOp::kAddress: {
+      ++i2c_bytes_;
+      const uint8_t addr7 = static_cast<uint8_t>(op_byte_ >> 1);
+      const bool read = (op_byte_ & 1) != 0;
+      Mlx90393Model* target = nullptr;
+      for (auto& s : sensors_)
+        if (s->address() == addr7) target = s.get();
+      const bool ack = target != nullptr && target->on_start(read, t);
+      selected_ = ack ? target : nullptr;
+      txn_.address = addr7;
+      txn_.read = read;
+      txn_.acked = ack;
+      log_event(BusEvent::kAddress, op_byte_, ack);
+      twi_status(read ? (ack ? kStMrSlaAck : kStMrSlaNack) : (ack ? kStMtSlaAck : kStMtSlaNack), true);
+      break;
+    }
+    case TwiOp::kWrite: {
+      ++i2c_bytes_;
+      ++txn_.data_bytes;
+      const bool ack = selected_ != nullptr && selected_->on_write(op_byte_, t);
+      log_event(BusEvent::kWrite, op_byte_, ack);
+      twi_status(ack ? kStMtDataAck : kStMtDataNack, true);
+      break;
+    }
+    case TwiOp::kRead: {
+      ++i2c_bytes_;
+      ++txn_.data_bytes;
+      const uint8_t b = selected_ != nullptr ? selected_->on_read(t) : 0xFF;  // nobody drives SDA: 0xFF
+      avr_->data[r_twdr_] = b;
+      log_event(BusEvent::kRead, b, op_ack_);
+      twi_status(op_ack_ ? kStMrDataAck : kStMrDataNack, true);
+      break;
+    }
+    case TwiOp::kStop: {
+      avr_->data[r_twcr_] = static_cast<uint8_t>(avr_->data[r_twcr_] & ~kTwsto);
+      if (selected_ != nullptr) selected_->on_stop(t);
+      selected_ = nullptr;
+      end_transaction(t, true);
+      log_event(BusEvent::kStop, 0, true);
+      twi_status(kStNoInfo, false);  // TWINT is not set after a STOP
+      if (op_then_start_) {
+        op_then_start_ = false;
+        twi_start_op(TwiOp::kStart, kStartBits, 0, false);
+      }
+      break;
+    }
+    case TwiOp::kNone:
+      break;
+  }
+}
+
+void SimavrBoard::twi_disable() {
+  // TWEN cleared: any transfer ends at once and the pins are released (the
+  // slave sees the lines go high, taken here as a STOP).
+  if (op_ != TwiOp::kNone) avr_cycle_timer_cancel(avr_, &SimavrBoard::twi_done, this);
+  op_ = TwiOp::kNone;
+  op_then_start_ = false;
+  if (selected_ != nullptr) selected_->on_stop(now_s());
+  selected_ = nullptr;
+  end_transaction(now_s(), false);
+  avr_->data[r_twcr_] = static_cast<uint8_t>(avr_->data[r_twcr_] & ~kTwsto);
+  twi_status(kStNoInfo, false);
 }
 
 }  // namespace ballchain::sim

@@ -50,12 +50,20 @@ constexpr uint16_t kNotReadyRetry_us = 40;
 // a quarter more than the datasheet's), so a sensor whose oscillator is slow
 // is soon read only after its conversions end.
 constexpr uint16_t kPeriodStep_us = 8;
-constexpr uint16_t kTxStall_us = 1000;
+// Sensor i's conversions end i * kStagger_us after sensor 0's: just more than
+// an RM takes (221 us at 400 kHz), so the four are read back to back, each
+// as its data arrives, and a frame closes ~0.9 ms into the 2 ms period.
+constexpr uint16_t kStagger_us = 240;
+// From the start of an SB transaction to its STOP (START, address, command,
+// STOP: 20 bit times at 400 kHz, plus the interrupt's turns).
+constexpr uint16_t kCommandLead_us = 60;
+constexpr uint16_t kTxStallPolls = 2000;  // >= 4 cycles each: > 0.5 ms
 
 // Where a sensor is in its life cycle.
 enum class Phase : uint8_t {
   kDown,       // not answering: re-initialised at retry_ms
   kResetting,  // RT sent at since_us; configured after the reset time
+  kArming,     // configured; SB at due_us, in step with the others (align_burst)
   kStarting,   // burst running, first sample not read yet: not in frames yet
   kLive        // delivering samples: every frame waits for it
 };
@@ -66,8 +74,9 @@ struct Sensor {
   uint8_t failures = 0;       // consecutive, saturating
   bool failed_before = false; // for the RECOVERED report
   uint32_t since_us = 0;      // kResetting: RT time
-  uint32_t due_us = 0;        // kStarting/kLive: predicted end of the next conversion
+  uint32_t due_us = 0;        // kArming: SB time; kStarting/kLive: predicted end of the next conversion
   uint32_t not_ready_since_us = 0;  // first "not ready" answer for this conversion
+  uint32_t not_ready_stop_us = 0;   // its latest one's RM STOP: the conversion ended after it
   bool not_ready = false;
   uint16_t nominal_period_us = 0;  // measurement_time_us() of the settings in force
   uint16_t period_us = 0;     // nominal, lengthened by "not ready" answers
@@ -101,18 +110,19 @@ ballchain_wire_decoder_t rx_decoder;
 
 bool due(uint32_t now, uint32_t t) { return static_cast<int32_t>(now - t) >= 0; }
 
-uint32_t last_tx_us = 0;
+uint16_t tx_stalled_polls = 0;
 
-// One byte to the UART when its data register is empty. Also when UDRE has
-// not shown for kTxStall_us (a byte takes 10 us, so the register is empty by
-// then): simavr 1.6 clears UDRE when Serial.begin() writes UCSR0A, which the
-// real USART ignores, and raises it again only after a byte is written.
+// One byte to the UART when its data register is empty. Called every few
+// microseconds (a byte takes 10 us), so it must stay cheap: no clock read.
+// Also after kTxStallPolls polls without UDRE (far more than 10 us, so the
+// register is empty by then): simavr 1.6 clears UDRE when Serial.begin()
+// writes UCSR0A, which the real USART ignores, and raises it again only after
+// a byte is written.
 void pump_tx() {
   if (txq_head == txq_tail) return;
-  const uint32_t now = micros();
-  if (!(UCSR0A & _BV(UDRE0)) && now - last_tx_us < kTxStall_us) return;
+  if (!(UCSR0A & _BV(UDRE0)) && ++tx_stalled_polls < kTxStallPolls) return;
   UDR0 = txq[txq_tail++];
-  last_tx_us = now;
+  tx_stalled_polls = 0;
 }
 
 uint8_t* tx_payload() { return tx_frame + BALLCHAIN_WIRE_HEADER_SIZE; }
@@ -187,7 +197,7 @@ void send_info() {
   info.reserved = 0;
   for (uint8_t i = 0; i < kNumSensors; ++i) {
     const Sensor& st = sensors[i];
-    const bool configured = st.phase == Phase::kStarting || st.phase == Phase::kLive;
+    const bool configured = st.phase == Phase::kArming || st.phase == Phase::kStarting || st.phase == Phase::kLive;
     const mlx90393::Settings& s = configured ? devices[i].settings() : st.settings;
     ballchain_wire_info_sensor_t& o = info.sensors[i];
     o.address = kAddresses[i];
@@ -247,13 +257,35 @@ void start_burst(uint8_t i) {
     if (st.phase != Phase::kDown) go_down(i);
     return;
   }
-  st.nominal_period_us =
-      static_cast<uint16_t>(mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ));
-  st.period_us = st.nominal_period_us;
+  st.period_us = st.nominal_period_us;  // set by align_burst
   // The conversions start at the SB's STOP, before its answer was read.
   st.due_us = bus.last_write_end_us() + st.period_us;
   st.not_ready = false;
   st.phase = Phase::kStarting;
+}
+
+// Schedules sensor i's SB so that its conversions end kStagger_us * (i - j)
+// after those of a running sensor j with the same period (the frame's
+// samples then come one RM apart); with none, at once.
+void align_burst(uint8_t i) {
+  Sensor& st = sensors[i];
+  const uint16_t period =
+      static_cast<uint16_t>(mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ));
+  st.nominal_period_us = period;
+  st.period_us = period;
+  st.phase = Phase::kArming;
+  st.due_us = micros();
+  for (uint8_t j = 0; j < kNumSensors; ++j) {
+    const Sensor& o = sensors[j];
+    if (j == i || (o.phase != Phase::kStarting && o.phase != Phase::kLive) || o.nominal_period_us != period) continue;
+    // o's next end, moved to slot i, minus the sequence and the SB's lead.
+    uint32_t sb = o.due_us + static_cast<uint32_t>(static_cast<int32_t>(i - j) * kStagger_us) - period -
+                  kCommandLead_us;
+    const uint32_t now = micros();
+    while (!due(sb, now + 20)) sb += period;  // the first such time still ahead
+    st.due_us = sb;
+    return;
+  }
 }
 
 void configure_and_start(uint8_t i) {
@@ -262,7 +294,7 @@ void configure_and_start(uint8_t i) {
     note_failure(i, r);
     return;
   }
-  start_burst(i);
+  align_burst(i);
 }
 
 void fill_settings(ballchain_wire_sample_t& s, const mlx90393::Settings& set) {
@@ -303,12 +335,16 @@ void read_sensor(uint8_t i, uint32_t now) {
   Sensor& st = sensors[i];
   mlx90393::RawSample raw;
   const mlx90393::Result r = devices[i].read_xyz(&raw);
+  // The sensor took the RM at the STOP of its command: what it answered is
+  // what was done by then.
+  const uint32_t rm_us = bus.last_write_end_us();
   const bool not_ready = r == mlx90393::Result::kStatusError && (raw.status & mlx90393::kStatusError) != 0;
   if (not_ready && !(st.not_ready && now - st.not_ready_since_us > st.period_us)) {
     // Still converting (the sensor's clock is a little slower than ours):
     // retry soon. Only a whole period of "not ready" is a failure.
     if (!st.not_ready) st.not_ready_since_us = now;
     st.not_ready = true;
+    st.not_ready_stop_us = rm_us;
     st.due_us = now + kNotReadyRetry_us;
     if (st.period_us < st.nominal_period_us + st.nominal_period_us / 4u) st.period_us += kPeriodStep_us;
     return;
@@ -321,15 +357,15 @@ void read_sensor(uint8_t i, uint32_t now) {
     if (st.phase == Phase::kLive) fill_slot(i, st.status, nullptr, now);
     return;
   }
-  // The conversion read ended at the deadline (or, when the deadline was
-  // moved by "not ready" answers, within the last retry step); when the
-  // read comes late by whole periods, at the last deadline passed.
+  // The conversion read ended at the deadline, or, when "not ready"
+  // answers moved the deadline, between the last of them and this RM; when
+  // the RM came late by whole periods, at the last deadline it passed.
   uint32_t end_us;
   if (st.not_ready) {
-    end_us = now - kNotReadyRetry_us / 2;
+    end_us = st.not_ready_stop_us + (rm_us - st.not_ready_stop_us) / 2;
   } else {
     end_us = st.due_us;
-    while (static_cast<int32_t>(now - end_us) >= static_cast<int32_t>(st.period_us)) end_us += st.period_us;
+    while (static_cast<int32_t>(rm_us - end_us) >= static_cast<int32_t>(st.period_us)) end_us += st.period_us;
   }
   st.not_ready = false;
   st.due_us = end_us + st.period_us;
@@ -354,6 +390,9 @@ void service_sensor(uint8_t i) {
       break;
     case Phase::kResetting:
       if (now - st.since_us >= mlx90393::kResetWait_us + kResetMargin_us) configure_and_start(i);
+      break;
+    case Phase::kArming:
+      if (due(now, st.due_us)) start_burst(i);
       break;
     case Phase::kStarting:
     case Phase::kLive:
@@ -431,7 +470,7 @@ void apply_settings(const ballchain_wire_settings_t& w) {
     st.settings.res_z = w.res_z;
     st.settings.osr = w.osr;
     st.settings.dig_filt = w.dig_filt;
-    if (st.phase != Phase::kStarting && st.phase != Phase::kLive) continue;
+    if (st.phase != Phase::kArming && st.phase != Phase::kStarting && st.phase != Phase::kLive) continue;
     filled[i] = false;  // a result at the old settings does not go out with the new ones
     const mlx90393::Result r = devices[i].reconfigure(st.settings);
     if (r != mlx90393::Result::kOk) {
@@ -439,8 +478,8 @@ void apply_settings(const ballchain_wire_settings_t& w) {
       go_down(i);
       continue;
     }
-    st.phase = Phase::kStarting;
-    start_burst(i);
+    st.phase = Phase::kArming;  // not a reference for align_burst any more
+    align_burst(i);
   }
 }
 

@@ -7,6 +7,12 @@ if(TARGET ballchain_sim_mlx)
   target_link_libraries(test_mlx90393_driver PRIVATE ballchain_sim_mlx GTest::gtest_main)
   target_compile_options(test_mlx90393_driver PRIVATE ${BALLCHAIN_WARNINGS})
   gtest_discover_tests(test_mlx90393_driver DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "firmware")
+
+  # The simulated MLX90393 alone against the datasheet's numbers.
+  add_executable(test_mlx90393_model test_mlx90393_model.cpp)
+  target_link_libraries(test_mlx90393_model PRIVATE ballchain_sim_mlx GTest::gtest_main)
+  target_compile_options(test_mlx90393_model PRIVATE ${BALLCHAIN_WARNINGS})
+  gtest_discover_tests(test_mlx90393_model DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "firmware")
 endif()
 
 if(BALLCHAIN_SIMAVR_AVAILABLE AND TARGET ballchain_sim_field AND TARGET ballchain_wire)
@@ -18,7 +24,19 @@ if(BALLCHAIN_SIMAVR_AVAILABLE AND TARGET ballchain_sim_field AND TARGET ballchai
     BALLCHAIN_FIRMWARE_ELF="${BALLCHAIN_FIRMWARE_ELF}"
     BALLCHAIN_CALIB_DIR="${PROJECT_SOURCE_DIR}/calib")
   add_dependencies(test_simavr_board ballchain_firmware)
+  # Each scenario runs 1-4 s of emulated time (about 0.3 s of wall time per
+  # emulated second on one core); no assertion is on wall time.
   gtest_discover_tests(test_simavr_board DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "simavr" TIMEOUT 120)
+
+  # The documented frame-rate measurement (firmware/README.md "Measured
+  # rate"); not a test.
+  add_executable(measure_firmware_rate measure_firmware_rate.cpp)
+  target_link_libraries(measure_firmware_rate PRIVATE ballchain_simavr ballchain_sim_field ballchain::wire)
+  target_compile_options(measure_firmware_rate PRIVATE ${BALLCHAIN_WARNINGS})
+  target_compile_definitions(measure_firmware_rate PRIVATE
+    BALLCHAIN_FIRMWARE_ELF="${BALLCHAIN_FIRMWARE_ELF}"
+    BALLCHAIN_CALIB_DIR="${PROJECT_SOURCE_DIR}/calib")
+  add_dependencies(measure_firmware_rate ballchain_firmware)
 endif()
 
 # Firmware size budget: flash <= 75% of 32 KB, static RAM <= 75% of 2 KB

@@ -1,9 +1,11 @@
 // The firmware's MLX90393 driver compiled for the host against a fake I2C
 // bus. The bus records every transaction (checked against the datasheet's
-// command bytes) and forwards it to the simulated sensor; a fake clock
-// advances with delays and with bus time (25 us per byte, 400 kHz).
+// command bytes) and forwards it to the simulated sensor with 400 kHz bus
+// timing (START 1 bit, 9 bits per byte, STOP 1 bit; the command executes at
+// the STOP); a fake clock advances with delays and with that bus time.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <vector>
 
 #include "mlx90393.h"
@@ -16,25 +18,43 @@ using mlx90393::Result;
 
 class FakeBus final : public mlx90393::I2cBus {
  public:
+  static constexpr double kBit_s = 2.5e-6;  // 400 kHz
   explicit FakeBus(ballchain::sim::Mlx90393Model& dev) : dev_(dev) {}
   BusResult write(uint8_t address, const uint8_t* data, uint8_t n) override {
     writes.emplace_back(data, data + n);
-    tick(1 + n);
-    if (address != dev_.address() || !dev_.on_start(false, t_s)) return BusResult::kAddressNack;
-    for (uint8_t i = 0; i < n; ++i)
-      if (!dev_.on_write(data[i], t_s)) return BusResult::kDataNack;
+    t_s += 10 * kBit_s;  // START + address byte
+    BusResult r = BusResult::kOk;
+    if (address != dev_.address() || !dev_.on_start(false, t_s)) {
+      r = BusResult::kAddressNack;
+    } else {
+      for (uint8_t i = 0; i < n; ++i) {
+        t_s += 9 * kBit_s;
+        if (!dev_.on_write(data[i], t_s)) {
+          r = BusResult::kDataNack;
+          break;
+        }
+      }
+    }
+    t_s += kBit_s;  // STOP
     dev_.on_stop(t_s);
-    return BusResult::kOk;
+    return r;
   }
   BusResult read(uint8_t address, uint8_t* data, uint8_t n) override {
-    tick(1 + n);
-    if (address != dev_.address() || !dev_.on_start(true, t_s)) return BusResult::kAddressNack;
-    for (uint8_t i = 0; i < n; ++i) data[i] = dev_.on_read(t_s);
+    t_s += 10 * kBit_s;
+    BusResult r = BusResult::kOk;
+    if (address != dev_.address() || !dev_.on_start(true, t_s)) {
+      r = BusResult::kAddressNack;
+    } else {
+      for (uint8_t i = 0; i < n; ++i) {
+        t_s += 9 * kBit_s;
+        data[i] = dev_.on_read(t_s);
+      }
+    }
+    t_s += kBit_s;
     dev_.on_stop(t_s);
-    return BusResult::kOk;
+    return r;
   }
   void delay_us(uint16_t us) override { t_s += us * 1e-6; }
-  void tick(int bytes) { t_s += bytes * 25e-6; }
 
   double t_s = 0.01;
   std::vector<std::vector<uint8_t>> writes;
@@ -42,6 +62,13 @@ class FakeBus final : public mlx90393::I2cBus {
  private:
   ballchain::sim::Mlx90393Model& dev_;
 };
+
+/// Waits (from the end of the SM's read) the model's whole datasheet
+/// sequence (T_STBY + T_ACTIVE + 3 T_CONVM + T_CONV_END, see
+/// test_mlx90393_model.cpp), whatever the driver's conversion_time_us() says.
+void wait_conversion(FakeBus& bus, const ballchain::sim::Mlx90393Model& dev) {
+  bus.delay_us(static_cast<uint16_t>(std::ceil(dev.conversion_time_s(mlx90393::kAxisXYZ) * 1e6)));
+}
 
 TEST(Mlx90393Driver, ConversionTimeIsTheDatasheetFormula) {
   mlx90393::Settings s;  // OSR 0, DIG_FILT 2
@@ -107,7 +134,7 @@ TEST(Mlx90393Driver, MeasuresWithGainAndResolutionApplied) {
   ASSERT_EQ(mlx.begin(s), Result::kOk);
   ASSERT_EQ(mlx.start_single(), Result::kOk);
   EXPECT_EQ(bus.writes.back(), std::vector<uint8_t>({0x3E}));  // SM zyx
-  bus.delay_us(static_cast<uint16_t>(mlx90393::conversion_time_us(s, mlx90393::kAxisXYZ)));
+  wait_conversion(bus, dev);
   mlx90393::RawSample raw;
   ASSERT_EQ(mlx.read_xyz(&raw), Result::kOk);
   EXPECT_EQ(bus.writes.back(), std::vector<uint8_t>({0x4E}));  // RM zyx
@@ -119,7 +146,7 @@ TEST(Mlx90393Driver, MeasuresWithGainAndResolutionApplied) {
   s.res_x = 2;
   ASSERT_EQ(mlx.begin(s), Result::kOk);
   ASSERT_EQ(mlx.start_single(), Result::kOk);
-  bus.delay_us(1400);
+  wait_conversion(bus, dev);
   ASSERT_EQ(mlx.read_xyz(&raw), Result::kOk);
   EXPECT_EQ(raw.x, 32768 + 50);
   EXPECT_TRUE(dev.protocol_errors().empty());
@@ -135,6 +162,7 @@ TEST(Mlx90393Driver, ReadingBeforeTheConversionEndsIsAStatusError) {
   EXPECT_EQ(mlx.read_xyz(&raw), Result::kStatusError);
   EXPECT_TRUE(raw.status & 0x10);
   EXPECT_FALSE(dev.protocol_errors().empty()) << "the model flags the early read";
+  EXPECT_EQ(dev.early_rm(), 1u);
 }
 
 TEST(Mlx90393Driver, AbsentSensorIsANack) {

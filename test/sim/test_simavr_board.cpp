@@ -1,279 +1,451 @@
-// The real firmware ELF in simavr with four simulated MLX90393 whose fields
-// come from ballchain's forward model (calib/paper_config_I.yaml).
-// Expectations: the forward model's field, quantised by the datasheet
-// sensitivity (decoded value within half a step); sequence numbers +1 per
-// frame; >= 200 frames/s; no protocol error in any sensor model.
+// Scenario tests of the real firmware ELF in simavr with real I2C bus timing
+// (SimavrBoard) and four simulated MLX90393 that follow the datasheet's
+// timing (Mlx90393Model): fields from ballchain's forward model
+// (calib/paper_config_I.yaml) plus a background, datasheet noise on unless
+// said otherwise. Everything is measured in emulated time, never wall time.
+//
+// In every window (>= 2 s after a settle time for the presence scenarios),
+// for each present sensor (BoardRig::stats, board_rig.hpp):
+//  - >= 95 % of DATA frames carry status OK (NO_SAMPLE is not valid);
+//  - each OK sample is a conversion the sensor delivered (same words, read
+//    before the frame), its decoded field is the forward model at the end of
+//    that conversion within half a step + 5 datasheet sigma, and its
+//    sample_utime is within [-20, +100] us of that end;
+//  - no protocol error in any sensor model (RM polling in burst mode is not
+//    one);
+// and rates: four sensors at OSR 0 / DIG_FILT 2 >= 440 DATA frames/s; fewer
+// sensors >= 400 valid samples/s each; no sensor: <= 50 DATA frames/s.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <memory>
+#include <string>
 #include <vector>
 
-#include "ballchain/chain_kinematics.hpp"
-#include "ballchain/field_model.hpp"
-#include "ballchain/setup.hpp"
-#include "ballchain/wire.h"
-#include "field_source.hpp"
-#include "simavr_board.hpp"
+#include "board_rig.hpp"
 
 namespace {
 
-using ballchain::sim::ChainFieldSource;
+using ballchain::sim::Mlx90393Model;
 using ballchain::sim::SimavrBoard;
 using ballchain::sim::Trajectory;
+using ballchain::sim::test::BoardRig;
+using ballchain::sim::test::kDeg;
+using ballchain::sim::test::print_window;
+using ballchain::sim::test::RigOptions;
+using ballchain::sim::test::WindowStats;
 
-constexpr double kDeg = M_PI / 180.0;
-const Eigen::Vector3d kEarth_T(20e-6, -5e-6, 40e-6);
+constexpr uint8_t kAddr[4] = {0x0C, 0x0D, 0x0E, 0x0F};
+// Datasheet sequence (T_STBY + T_ACTIVE + 3 T_CONVM + T_CONV_END), us.
+constexpr double kPeriodDefault_us = 2033;  // OSR 0, DIG_FILT 2
+constexpr double kPeriodOsr1Df4_us = 7793;  // OSR 1, DIG_FILT 4
 
-struct Frame {
-  uint8_t type;
-  std::vector<uint8_t> payload;
-  double t_s;  // emulated time of its last byte
-};
+RigOptions static_options(const std::vector<bool>& present = {true, true, true, true}) {
+  RigOptions o;
+  o.trajectory.phi_rad = 90 * kDeg;
+  o.trajectory.psi_rad = 60 * kDeg;
+  o.present = present;
+  return o;
+}
 
-struct Rig {
-  ballchain::Setup setup = ballchain::load_setup(std::string(BALLCHAIN_CALIB_DIR) + "/paper_config_I.yaml");
-  std::unique_ptr<ChainFieldSource> field;
-  std::unique_ptr<SimavrBoard> board;
-  std::vector<uint8_t> buffer = std::vector<uint8_t>(BALLCHAIN_WIRE_MAX_PAYLOAD);
-  ballchain_wire_decoder_t dec{};
-  std::vector<Frame> frames;
+std::string problems(const WindowStats& w, int j) {
+  std::string s;
+  for (const auto& p : w.sensors[j].problems) s += "\n    " + p;
+  return s;
+}
 
-  explicit Rig(const Trajectory& traj) {
-    field = std::make_unique<ChainFieldSource>(setup, traj, kEarth_T);
-    std::vector<uint8_t> addrs;
-    for (const auto& s : setup.sensors) addrs.push_back(static_cast<uint8_t>(s.i2c_address));
-    board = std::make_unique<SimavrBoard>(BALLCHAIN_FIRMWARE_ELF, addrs);
-    for (int j = 0; j < board->num_sensors(); ++j) {
-      board->sensor(j).set_field_source([this, j](double t) { return field->field_T(j, t); });
-    }
-    ballchain_wire_decoder_init(&dec, buffer.data(), buffer.size());
-    board->set_uart_sink([this](uint8_t b, double t) {
-      if (ballchain_wire_decoder_push(&dec, b) == BALLCHAIN_WIRE_OK)
-        frames.push_back({dec.type, std::vector<uint8_t>(dec.buffer, dec.buffer + dec.length), t});
-    });
-  }
-  std::vector<ballchain_wire_data_t> data(double from_s = 0.0, double to_s = 1e9) const {
-    std::vector<ballchain_wire_data_t> out;
-    for (const auto& f : frames) {
-      if (f.type != BALLCHAIN_WIRE_TYPE_DATA || f.t_s < from_s || f.t_s > to_s) continue;
-      ballchain_wire_data_t d;
-      EXPECT_EQ(ballchain_wire_unpack_data(f.payload.data(), f.payload.size(), &d), 1);
-      out.push_back(d);
-    }
-    return out;
-  }
-  std::vector<ballchain_wire_error_t> errors() const {
-    std::vector<ballchain_wire_error_t> out;
-    for (const auto& f : frames) {
-      if (f.type != BALLCHAIN_WIRE_TYPE_ERROR) continue;
-      ballchain_wire_error_t e;
-      EXPECT_EQ(ballchain_wire_unpack_error(f.payload.data(), f.payload.size(), &e), 1);
-      out.push_back(e);
-    }
-    return out;
-  }
-  void expect_no_protocol_errors() {
-    for (int j = 0; j < board->num_sensors(); ++j) {
-      const auto& errs = board->sensor(j).protocol_errors();
-      EXPECT_TRUE(errs.empty()) << errs.size() << " protocol errors, first: " << (errs.empty() ? "" : errs[0]);
-    }
-  }
-};
+// The per-sensor checks of a window for a present sensor.
+void expect_valid(const WindowStats& w, int j, double min_valid_per_s) {
+  const auto& s = w.sensors[j];
+  ASSERT_GT(s.frames, 0) << "sensor " << j << ": no DATA frame in the window";
+  EXPECT_GE(s.ok, 0.95 * s.frames) << "sensor " << j << ": " << s.ok << " of " << s.frames
+                                   << " frames OK (NO_SAMPLE " << s.no_sample << ", SATURATED " << s.saturated
+                                   << ", MISSING " << s.missing << ", other " << s.other << ")" << problems(w, j);
+  EXPECT_GE(s.valid_per_s, min_valid_per_s) << "sensor " << j;
+  EXPECT_EQ(s.unmatched, 0) << "sensor " << j << ": OK samples no conversion delivered" << problems(w, j);
+  EXPECT_EQ(s.field_bad, 0) << "sensor " << j << ": fields off the forward model" << problems(w, j);
+  EXPECT_EQ(s.utime_bad, 0) << "sensor " << j << ": sample_utime off the conversion end (min "
+                            << s.utime_err_min_us << " us, max " << s.utime_err_max_us << " us)" << problems(w, j);
+  EXPECT_EQ(s.settings_bad, 0) << "sensor " << j << problems(w, j);
+}
 
-// Datasheet steps at GAIN_SEL 7, RES 0, HALLCONF 0xC, tesla.
-double step_T(int axis) { return axis == 2 ? 0.242e-6 : 0.150e-6; }
+void expect_no_protocol_errors(const BoardRig& rig) {
+  const auto errs = rig.protocol_errors();
+  EXPECT_TRUE(errs.empty()) << errs.size() << " protocol errors in the sensor models, first: "
+                            << (errs.empty() ? "" : errs[0]);
+}
 
-TEST(SimavrBoard, StreamsTheForwardModelsFieldsAtOver200FramesPerSecond) {
-  Trajectory traj;
-  traj.phi_rad = 90 * kDeg;
-  traj.psi_rad = 60 * kDeg;
-  Rig rig(traj);
-  ASSERT_TRUE(rig.board->run_until(1.0));
-  ASSERT_GE(rig.frames.size(), 10u);
-  EXPECT_EQ(rig.frames[0].type, BALLCHAIN_WIRE_TYPE_INFO) << "INFO first";
+void expect_clean_stream(const BoardRig& rig) {
   EXPECT_EQ(rig.dec.stats.frames_bad_crc, 0u);
   EXPECT_EQ(rig.dec.stats.bytes_discarded, 0u);
-
-  // Independent expectation: forward model + background, in each sensor frame.
-  ballchain::FieldModel model(rig.setup);
-  const Eigen::VectorXd q = model.field_T(ballchain::gamma_from_phi_psi(traj.phi_rad, traj.psi_rad));
-  const auto data = rig.data();
-  ASSERT_GE(data.size(), 100u);
-  for (size_t k = 0; k < data.size(); ++k) {
-    const auto& d = data[k];
-    EXPECT_EQ(d.seq, static_cast<uint32_t>(k)) << "sequence continuous from 0";
-    ASSERT_EQ(d.num_sensors, 4);
-    for (int j = 0; j < 4; ++j) {
-      const auto& s = d.sensors[j];
-      ASSERT_EQ(s.status, BALLCHAIN_SENSOR_OK) << "frame " << k << " sensor " << j;
-      EXPECT_EQ(s.address, rig.setup.sensors[j].i2c_address);
-      EXPECT_EQ(s.mlx_status & 0x13, 0x02) << "no ERROR, three words";
-      const uint16_t raw[3] = {s.raw_x, s.raw_y, s.raw_z};
-      for (int a = 0; a < 3; ++a) {
-        double b = 0;
-        ASSERT_EQ(ballchain_wire_counts_to_tesla(raw[a], static_cast<uint8_t>(a), s.gain_sel, a == 0 ? s.res_x : a == 1 ? s.res_y : s.res_z,
-                                                 s.hallconf, &b), 1);
-        const double expected = q(3 * j + a) + kEarth_T(a);
-        EXPECT_NEAR(b, expected, 0.5 * step_T(a) + 1e-12) << "frame " << k << " sensor " << j << " axis " << a;
-      }
-    }
-  }
-  // Frame rate over the board's own clock and over emulated time.
-  const double span_us = static_cast<double>(data.back().board_utime - data.front().board_utime);
-  const double rate_hz = (data.size() - 1) / (span_us * 1e-6);
-  std::printf("[ measured ] %zu data frames, %.1f frames/s (board clock), %.0f us per frame\n", data.size(),
-              rate_hz, span_us / (data.size() - 1));
-  ::testing::Test::RecordProperty("frame_rate_hz", std::to_string(rate_hz));
-  EXPECT_GE(rate_hz, 200.0);
-  rig.expect_no_protocol_errors();
-  EXPECT_TRUE(rig.errors().empty());
+  EXPECT_EQ(rig.seq_gaps(), 0) << "DATA seq continuous";
 }
 
-TEST(SimavrBoard, FollowsASweepAndAnswersQueryInfo) {
-  Trajectory traj;
-  traj.kind = Trajectory::Kind::kSweep;
-  traj.psi_rad = 90 * kDeg;
-  traj.sweep_period_s = 0.5;
-  Rig rig(traj);
-  ASSERT_TRUE(rig.board->run_until(0.3));
-  const size_t infos_before = rig.frames.size();
-  uint8_t cmd[BALLCHAIN_WIRE_OVERHEAD];
-  const size_t n = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO, nullptr, 0, cmd, sizeof cmd);
-  rig.board->send_to_board(cmd, n);
-  const double t_cmd = rig.board->now_s();
-  ASSERT_TRUE(rig.board->run_until(0.6));
-  bool answered = false;
-  for (size_t i = infos_before; i < rig.frames.size(); ++i) {
-    if (rig.frames[i].type == BALLCHAIN_WIRE_TYPE_INFO && rig.frames[i].t_s < t_cmd + 0.02) answered = true;
-  }
-  EXPECT_TRUE(answered) << "INFO within 20 ms of QUERY_INFO";
-  // Each frame equals the field at its sensor's conversion: within half a
-  // step of the forward model at some time inside the frame's measurement
-  // window (board_utime .. +5 ms); the sweep moves the field, so compare
-  // against the model at the board time of the frame.
-  ballchain::FieldModel model(rig.setup);
-  const auto data = rig.data();
-  ASSERT_GE(data.size(), 100u);
-  int checked = 0;
-  for (size_t k = 0; k < data.size(); ++k) {
-    EXPECT_EQ(data[k].seq, static_cast<uint32_t>(k));
-    const double t = data[k].board_utime * 1e-6;
-    for (int j = 0; j < 4; ++j) {
-      double b = 0;
-      ASSERT_EQ(ballchain_wire_counts_to_tesla(data[k].sensors[j].raw_z, 2, 7, 0, 0xC, &b), 1);
-      // The field changes by at most |dq/dt| * 2 ms within the frame.
-      const Eigen::VectorXd q0 = model.field_T(rig.field->gamma_at(t));
-      const Eigen::VectorXd q1 = model.field_T(rig.field->gamma_at(t + 0.002));
-      const double lo = std::min(q0(3 * j + 2), q1(3 * j + 2)) + kEarth_T.z() - 0.5 * step_T(2) - 1e-12;
-      const double hi = std::max(q0(3 * j + 2), q1(3 * j + 2)) + kEarth_T.z() + 0.5 * step_T(2) + 1e-12;
-      EXPECT_GE(b, lo) << "frame " << k << " sensor " << j;
-      EXPECT_LE(b, hi) << "frame " << k << " sensor " << j;
-      ++checked;
-    }
-  }
-  EXPECT_GT(checked, 400);
-  rig.expect_no_protocol_errors();
+void record(const WindowStats& w) {
+  ::testing::Test::RecordProperty("frames_per_s", std::to_string(w.frames_per_s));
+  ::testing::Test::RecordProperty("bus_utilisation", std::to_string(w.bus_utilisation));
 }
 
-TEST(SimavrBoard, SensorRemovedMidRunIsFlaggedWhileTheOthersStream) {
-  Trajectory traj;
-  traj.psi_rad = 30 * kDeg;
-  Rig rig(traj);
-  ASSERT_TRUE(rig.board->run_until(0.4));
+TEST(SimavrBoard, AllFourUpStreamAtLeast440FramesPerSecond) {
+  BoardRig rig(static_options());
+  const WindowStats w = rig.run_window(0.5, 2.5);
+  print_window("four sensors", w);
+  record(w);
+  ASSERT_FALSE(rig.frames.empty());
+  EXPECT_EQ(rig.frames[0].type, BALLCHAIN_WIRE_TYPE_INFO) << "INFO first";
+  const auto infos = rig.infos();
+  ASSERT_FALSE(infos.empty());
+  const auto& info = infos.front().second;
+  EXPECT_EQ(info.protocol_version, 2);
+  EXPECT_EQ(info.i2c_khz, 400);
+  ASSERT_EQ(info.num_sensors, 4);
+  for (int j = 0; j < 4; ++j) {
+    EXPECT_EQ(info.sensors[j].address, kAddr[j]);
+    EXPECT_TRUE(info.sensors[j].status == BALLCHAIN_SENSOR_OK || info.sensors[j].status == BALLCHAIN_SENSOR_NO_SAMPLE)
+        << "sensor " << j << " working at start: " << int(info.sensors[j].status);
+    EXPECT_EQ(info.sensors[j].osr, 0);
+    EXPECT_EQ(info.sensors[j].dig_filt, 2);
+    EXPECT_NEAR(info.sensors[j].period_us, kPeriodDefault_us, 1.0) << "the datasheet sequence";
+  }
+  EXPECT_GE(w.frames_per_s, 440.0);
+  for (int j = 0; j < 4; ++j) expect_valid(w, j, 400.0);
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+  EXPECT_TRUE(rig.errors().empty()) << "no ERROR frame with every sensor up";
+}
+
+TEST(SimavrBoard, OneSensorAbsentFromTheStart) {
+  BoardRig rig(static_options({true, true, false, true}));
+  const WindowStats w = rig.run_window(0.5, 2.5);
+  print_window("0x0E absent", w);
+  record(w);
+  for (int j : {0, 1, 3}) expect_valid(w, j, 400.0);
+  EXPECT_EQ(w.sensors[2].missing, w.sensors[2].frames) << "0x0E MISSING in every frame";
+  bool nack = false;
+  for (const auto& e : rig.errors()) nack |= e.second.address == 0x0E && e.second.code == BALLCHAIN_ERROR_NACK;
+  EXPECT_TRUE(nack) << "an ERROR frame NACK for 0x0E";
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+TEST(SimavrBoard, OneSensorRemovedMidRun) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.5));
+  rig.board->sensor(1).set_present(false, rig.board->now_s());  // 0x0D
+  const WindowStats w = rig.run_window(0.6, 2.6);
+  print_window("0x0D removed at 0.5 s", w);
+  record(w);
+  for (int j : {0, 2, 3}) expect_valid(w, j, 400.0);
+  EXPECT_EQ(w.sensors[1].ok, 0) << "0x0D never OK once removed";
+  bool reported = false;
+  for (const auto& e : rig.errors(0.5))
+    reported |= e.second.address == 0x0D && (e.second.code == BALLCHAIN_ERROR_NACK || e.second.code == BALLCHAIN_ERROR_BUS);
+  EXPECT_TRUE(reported) << "an ERROR frame for 0x0D";
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+TEST(SimavrBoard, TwoSensorsRemovedMidRun) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.5));
+  rig.board->sensor(0).set_present(false, rig.board->now_s());
+  rig.board->sensor(3).set_present(false, rig.board->now_s());
+  const WindowStats w = rig.run_window(0.6, 2.6);
+  print_window("0x0C, 0x0F removed at 0.5 s", w);
+  record(w);
+  for (int j : {1, 2}) expect_valid(w, j, 400.0);
+  EXPECT_EQ(w.sensors[0].ok, 0);
+  EXPECT_EQ(w.sensors[3].ok, 0);
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+TEST(SimavrBoard, OnlyOneSensorPresent) {
+  BoardRig rig(static_options({false, false, true, false}));
+  const WindowStats w = rig.run_window(0.5, 2.5);
+  print_window("only 0x0E", w);
+  record(w);
+  expect_valid(w, 2, 400.0);
+  for (int j : {0, 1, 3}) EXPECT_EQ(w.sensors[j].missing, w.sensors[j].frames) << j;
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+TEST(SimavrBoard, NoSensorPresentPacesDataFramesAtMost50PerSecond) {
+  BoardRig rig(static_options({false, false, false, false}));
+  const WindowStats w = rig.run_window(0.5, 2.5);
+  print_window("no sensor", w);
+  record(w);
+  EXPECT_LE(w.frames_per_s, 50.0);
+  EXPECT_GE(w.frames, 2) << "DATA frames keep coming, flagged";
+  for (int j = 0; j < 4; ++j) EXPECT_EQ(w.sensors[j].missing, w.sensors[j].frames) << j;
+  expect_clean_stream(rig);
+}
+
+// The first OK frame of a sensor that comes back carries a fresh
+// conversion (read after it came back, the forward model's field), not
+// zeros or a stale sample.
+TEST(SimavrBoard, RemovedSensorReturnsWithAFreshSample) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.5));
   const double t_remove = rig.board->now_s();
   rig.board->sensor(2).set_present(false, t_remove);  // 0x0E
-  ASSERT_TRUE(rig.board->run_until(1.0));
+  ASSERT_TRUE(rig.run_until(1.0));
   const double t_back = rig.board->now_s();
   rig.board->sensor(2).set_present(true, t_back);
-  ASSERT_TRUE(rig.board->run_until(2.6));
-
-  const auto all = rig.data();
-  for (size_t k = 0; k < all.size(); ++k) EXPECT_EQ(all[k].seq, static_cast<uint32_t>(k)) << "no frame lost";
-
-  // While removed (after the frame in flight): 0x0E flagged, others OK.
-  const auto during = rig.data(t_remove + 0.01, t_back);
-  ASSERT_GE(during.size(), 100u) << "the other three keep streaming";
-  const double span_s = (during.back().board_utime - during.front().board_utime) * 1e-6;
-  EXPECT_GE((during.size() - 1) / span_s, 200.0);
-  for (const auto& d : during) {
-    for (int j = 0; j < 4; ++j) {
-      if (j == 2) {
-        EXPECT_NE(d.sensors[j].status, BALLCHAIN_SENSOR_OK);
-      } else {
-        EXPECT_EQ(d.sensors[j].status, BALLCHAIN_SENSOR_OK);
+  // Up to the first OK frame of 0x0E (the firmware's retry period), at most 2.5 s.
+  const BoardRig::Data* first_ok = nullptr;
+  std::vector<BoardRig::Data> back;
+  for (double t = t_back + 0.05; t < t_back + 2.5 && first_ok == nullptr; t += 0.05) {
+    ASSERT_TRUE(rig.run_until(t));
+    back = rig.data(t_back);
+    for (const auto& x : back)
+      if (x.d.sensors[2].status == BALLCHAIN_SENSOR_OK) {
+        first_ok = &x;
+        break;
       }
-    }
   }
-  bool nack_reported = false, recovered_reported = false;
-  for (const auto& e : rig.errors()) {
-    EXPECT_EQ(e.address, 0x0E);
-    if (e.code == BALLCHAIN_ERROR_NACK || e.code == BALLCHAIN_ERROR_BUS) nack_reported = true;
-    if (e.code == BALLCHAIN_ERROR_RECOVERED) recovered_reported = true;
-  }
-  EXPECT_TRUE(nack_reported);
-  EXPECT_TRUE(recovered_reported) << "retried and re-initialised within the 1 s retry period";
-  // Regression: the recovered sensor's first frame back was flagged
-  // BUS_ERROR (it had not been started for the measurement in flight).
-  bool checked_first_back = false;
-  for (size_t i = 0; i < rig.frames.size(); ++i) {
-    if (rig.frames[i].type != BALLCHAIN_WIRE_TYPE_ERROR) continue;
-    ballchain_wire_error_t e;
-    ASSERT_EQ(ballchain_wire_unpack_error(rig.frames[i].payload.data(), rig.frames[i].payload.size(), &e), 1);
-    if (e.code != BALLCHAIN_ERROR_RECOVERED) continue;
-    for (size_t k = i + 1; k < rig.frames.size(); ++k) {
-      if (rig.frames[k].type != BALLCHAIN_WIRE_TYPE_DATA) continue;
-      ballchain_wire_data_t d;
-      ASSERT_EQ(ballchain_wire_unpack_data(rig.frames[k].payload.data(), rig.frames[k].payload.size(), &d), 1);
-      for (int j = 0; j < 4; ++j) {
-        EXPECT_EQ(d.sensors[j].status, BALLCHAIN_SENSOR_OK) << "first frame after RECOVERED, sensor " << j;
-      }
-      EXPECT_EQ(d.sensors[2].mlx_status & 0x13, 0x02) << "a fresh measurement: no ERROR, three words";
-      checked_first_back = true;
-      break;
-    }
-  }
-  EXPECT_TRUE(checked_first_back);
-  // Back: all four OK again by the end.
-  const auto after = rig.data(t_back + 1.2, 1e9);
-  ASSERT_FALSE(after.empty());
-  for (int j = 0; j < 4; ++j) EXPECT_EQ(after.back().sensors[j].status, BALLCHAIN_SENSOR_OK) << j;
-  rig.expect_no_protocol_errors();
+  ASSERT_NE(first_ok, nullptr) << "0x0E OK again within 2.5 s of its return";
+  const double t_first = first_ok->frame->t_s;
+  std::printf("[ measured ] 0x0E back at %.3f s, first OK frame at %.3f s (seq %u)\n", t_back, t_first,
+              first_ok->d.seq);
+  const auto& s = first_ok->d.sensors[2];
+  EXPECT_FALSE(s.raw_x == 0 && s.raw_y == 0 && s.raw_z == 0) << "not zeros";
+  const Mlx90393Model::Delivery* d = rig.delivery_of(2, s, t_first);
+  ASSERT_NE(d, nullptr) << "the first OK sample was read from the sensor";
+  EXPECT_GT(d->t_read_s, t_back) << "read after the sensor came back";
+  EXPECT_GT(d->t_end_s, t_back) << "converted after the sensor came back";
+  const WindowStats one = rig.stats(t_first, t_first);
+  EXPECT_EQ(one.sensors[2].ok, 1);
+  EXPECT_EQ(one.sensors[2].field_bad, 0) << problems(one, 2);
+  EXPECT_EQ(one.sensors[2].utime_bad, 0) << problems(one, 2);
+  bool recovered = false;
+  for (const auto& e : rig.errors(t_back)) recovered |= e.second.address == 0x0E && e.second.code == BALLCHAIN_ERROR_RECOVERED;
+  EXPECT_TRUE(recovered) << "ERROR RECOVERED for 0x0E";
+
+  // The others all along; 0x0E over 2 s after a 0.1 s settle.
+  const WindowStats w = rig.run_window(t_first + 0.1, t_first + 2.1);
+  print_window("0x0E back", w);
+  const WindowStats others = rig.stats(t_remove, t_first + 2.1);
+  for (int j : {0, 1, 3}) expect_valid(others, j, 400.0);
+  expect_valid(w, 2, 400.0);
+  const WindowStats gone = rig.stats(t_remove + 0.05, t_back);
+  EXPECT_EQ(gone.sensors[2].ok, 0) << "never OK while absent";
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
 }
 
-// Regression: RESET_SENSORS re-initialised every sensor (RT drops the
-// conversion in flight) but left the measurement marked as running, so the
-// next DATA frame flagged all four BUS_ERROR.
-TEST(SimavrBoard, ResetSensorsKeepsEverySensorOk) {
-  Trajectory traj;
-  traj.psi_rad = 45 * kDeg;
-  Rig rig(traj);
-  ASSERT_TRUE(rig.board->run_until(0.2));
-  uint8_t cmd[BALLCHAIN_WIRE_OVERHEAD];
-  const size_t n = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS, nullptr, 0, cmd, sizeof cmd);
-  for (int rep = 0; rep < 3; ++rep) {
-    rig.board->send_to_board(cmd, n);
-    ASSERT_TRUE(rig.board->run_until(rig.board->now_s() + 0.1));
+TEST(SimavrBoard, AFieldBeyondTheRangeIsFlaggedSaturated) {
+  RigOptions o = static_options();
+  // 40 mT on x of 0x0C: beyond the +-4.9 mT of GAIN_SEL 7 / RES 0.
+  o.extra = [](int j, double) { return std::array<double, 3>{j == 0 ? 40e-3 : 0.0, 0, 0}; };
+  BoardRig rig(o);
+  const WindowStats w = rig.run_window(0.3, 1.3);
+  print_window("40 mT on 0x0C x", w);
+  const auto& s0 = w.sensors[0];
+  EXPECT_GE(s0.saturated, 0.95 * s0.frames) << s0.saturated << " of " << s0.frames << " frames SATURATED (OK "
+                                            << s0.ok << ")";
+  EXPECT_EQ(s0.ok, 0) << "a saturated word is never OK";
+  for (const auto& x : rig.data(0.3, 1.3))
+    if (x.d.sensors[0].status == BALLCHAIN_SENSOR_SATURATED) {
+      EXPECT_EQ(x.d.sensors[0].raw_x, 0x7FFF);
+    }
+  for (int j : {1, 2, 3}) expect_valid(w, j, 400.0);
+  expect_no_protocol_errors(rig);
+}
+
+TEST(SimavrBoard, SetSettingsIsAnsweredByInfoAndChangesTheRate) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.5));
+  ballchain_wire_settings_t set{};
+  set.address = 0;  // every sensor
+  set.gain_sel = 7;
+  set.hallconf = 0xC;
+  set.osr = 1;
+  set.dig_filt = 4;
+  ASSERT_EQ(ballchain_wire_settings_allowed(&set), 1);
+  const double t_cmd = rig.board->now_s();
+  rig.send_settings(set);
+  ASSERT_TRUE(rig.run_until(t_cmd + 0.1));
+  const auto infos = rig.infos(t_cmd);
+  ASSERT_FALSE(infos.empty()) << "INFO answers SET_SETTINGS";
+  const double t_info = infos.front().first->t_s;
+  EXPECT_LT(t_info - t_cmd, 0.05);
+  const auto& info = infos.front().second;
+  ASSERT_EQ(info.num_sensors, 4);
+  for (int j = 0; j < 4; ++j) {
+    EXPECT_EQ(info.sensors[j].osr, 1) << j;
+    EXPECT_EQ(info.sensors[j].dig_filt, 4) << j;
+    EXPECT_NEAR(info.sensors[j].period_us, kPeriodOsr1Df4_us, 1.0) << j;
   }
-  // Each reset is answered by an INFO (besides the one at start).
-  size_t infos = 0, data_after_first_reset_info = 0;
-  for (const auto& f : rig.frames) {
-    if (f.type == BALLCHAIN_WIRE_TYPE_INFO) ++infos;
-    if (f.type == BALLCHAIN_WIRE_TYPE_DATA && infos >= 2) ++data_after_first_reset_info;
-  }
-  EXPECT_EQ(infos, 4u) << "INFO at start and after each of the three resets";
-  EXPECT_GE(data_after_first_reset_info, 40u);
-  const auto data = rig.data();
-  ASSERT_GE(data.size(), 100u);
-  for (size_t k = 0; k < data.size(); ++k) {
-    EXPECT_EQ(data[k].seq, static_cast<uint32_t>(k));
+  EXPECT_NEAR(info.conversion_us, kPeriodOsr1Df4_us, 1.0);
+
+  // DATA at the datasheet rate of OSR 1 / DIG_FILT 4: 1e6 / 7793 = 128.3/s.
+  const double rate = 1e6 / kPeriodOsr1Df4_us;
+  const WindowStats w = rig.run_window(t_info + 0.1, t_info + 1.1);
+  print_window("OSR 1, DIG_FILT 4", w);
+  record(w);
+  EXPECT_GE(w.frames_per_s, 0.95 * rate);
+  EXPECT_LE(w.frames_per_s, 1.05 * rate);
+  for (int j = 0; j < 4; ++j) expect_valid(w, j, 0.93 * rate);
+  for (const auto& x : rig.data(t_info + 0.1))
+    for (int j = 0; j < 4; ++j)
+      if (x.d.sensors[j].status == BALLCHAIN_SENSOR_OK) {
+        EXPECT_EQ(x.d.sensors[j].osr, 1);
+        EXPECT_EQ(x.d.sensors[j].dig_filt, 4);
+      }
+
+  // A forbidden pair: ERROR BAD_SETTINGS, the old settings stay.
+  ballchain_wire_settings_t bad = set;
+  bad.osr = 0;
+  bad.dig_filt = 1;
+  ASSERT_EQ(ballchain_wire_settings_allowed(&bad), 0);
+  const double t_bad = rig.board->now_s();
+  rig.send_settings(bad);
+  ASSERT_TRUE(rig.run_until(t_bad + 0.1));
+  bool refused = false;
+  for (const auto& e : rig.errors(t_bad))
+    refused |= e.second.code == BALLCHAIN_ERROR_BAD_SETTINGS && e.first->t_s - t_bad < 0.05;
+  EXPECT_TRUE(refused) << "ERROR BAD_SETTINGS within 50 ms";
+  rig.send(BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO, nullptr, 0);
+  const WindowStats after = rig.run_window(t_bad + 0.1, t_bad + 0.6);
+  EXPECT_GE(after.frames_per_s, 0.95 * rate);
+  EXPECT_LE(after.frames_per_s, 1.05 * rate);
+  for (int j = 0; j < 4; ++j) expect_valid(after, j, 0.93 * rate);
+  const auto infos_after = rig.infos(t_bad);
+  ASSERT_FALSE(infos_after.empty()) << "QUERY_INFO answered";
+  for (const auto& i : infos_after)
     for (int j = 0; j < 4; ++j) {
-      EXPECT_EQ(data[k].sensors[j].status, BALLCHAIN_SENSOR_OK) << "frame " << k << " sensor " << j;
+      EXPECT_EQ(i.second.sensors[j].osr, 1);
+      EXPECT_EQ(i.second.sensors[j].dig_filt, 4);
+    }
+  for (const auto& x : rig.data(t_bad))
+    for (int j = 0; j < 4; ++j)
+      if (x.d.sensors[j].status == BALLCHAIN_SENSOR_OK) {
+        EXPECT_EQ(x.d.sensors[j].dig_filt, 4);
+      }
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+// The bus itself: every START, byte and STOP takes the time of the SCL
+// frequency the firmware programmed (400 kHz: 2.5 us per bit, 22.5 us per
+// byte), and the sensors see each event when it ends on the bus.
+TEST(SimavrBoard, I2cOperationsTakeTheirBusTimeAt400kHz) {
+  RigOptions o = static_options();
+  o.bus_log = true;
+  BoardRig rig(o);
+  for (int j = 0; j < 4; ++j) rig.board->sensor(j).set_event_log(true);
+  const WindowStats w = rig.run_window(0.2, 0.4);
+  EXPECT_NEAR(rig.board->scl_hz(), 400e3, 400e3 * 0.005) << "TWBR/TWPS give 400 kHz";
+  const double bit = 1.0 / 400e3;
+  int starts = 0, bytes = 0, stops = 0, off = 0;
+  for (const auto& e : rig.board->bus_events()) {
+    const double d = e.t_end_s - e.t_begin_s;
+    const int bits = (e.kind == SimavrBoard::BusEvent::kStart || e.kind == SimavrBoard::BusEvent::kRepeatedStart ||
+                      e.kind == SimavrBoard::BusEvent::kStop)
+                         ? 1
+                         : 9;
+    (bits == 1 ? (e.kind == SimavrBoard::BusEvent::kStop ? stops : starts) : bytes) += 1;
+    if (std::abs(d - bits * bit) > 0.01 * bits * bit) {
+      if (off++ < 3) ADD_FAILURE() << "bus event kind " << int(e.kind) << " took " << d * 1e6 << " us, want "
+                                   << bits * bit * 1e6 << " us";
     }
   }
+  EXPECT_GT(starts, 1000);
+  EXPECT_GT(bytes, 4000);
+  EXPECT_EQ(off, 0);
+  // Transactions: an RM reply read (address + 7 bytes) has 1 + 8 * 9 + 1 =
+  // 74 bit times of bus time (185 us) plus the firmware's reaction between
+  // operations; a 1-byte command write 20 (50 us).
+  double rd_sum = 0, rd_max = 0, wr_sum = 0;
+  int rd = 0, wr = 0;
+  for (const auto& t : rig.board->bus_transactions()) {
+    if (!t.stopped || !t.acked) continue;
+    const double d = t.t_end_s - t.t_start_s;
+    if (t.read && t.data_bytes == 7) {
+      EXPECT_GE(d, 74 * bit * 0.99);
+      rd_sum += d, rd_max = std::max(rd_max, d), ++rd;
+    } else if (!t.read && t.data_bytes == 1) {
+      EXPECT_GE(d, 20 * bit * 0.99);
+      wr_sum += d, ++wr;
+    }
+  }
+  ASSERT_GT(rd, 100);
+  std::printf("[ measured ] RM reply read: mean %.1f us, max %.1f us (bus time 185.0 us); 1-byte write mean %.1f us "
+              "(50.0 us); bus %.1f %% busy\n",
+              rd_sum / rd * 1e6, rd_max * 1e6, wr ? wr_sum / wr * 1e6 : 0.0, 100 * w.bus_utilisation);
+  // The sensors see the bus events at their end on the bus: each model event
+  // time is the end of a bus operation, and a command byte comes at least
+  // one byte time after its address.
+  std::vector<double> ends;
+  for (const auto& e : rig.board->bus_events()) ends.push_back(e.t_end_s);
+  std::sort(ends.begin(), ends.end());
+  int unmatched = 0, fast = 0, checked = 0;
+  for (int j = 0; j < 4; ++j) {
+    const auto& ev = rig.board->sensor(j).events();
+    for (size_t k = 0; k < ev.size(); ++k) {
+      if (ev[k].t_s < 0.2) continue;
+      const auto it = std::lower_bound(ends.begin(), ends.end(), ev[k].t_s - 1e-9);
+      if (it == ends.end() || std::abs(*it - ev[k].t_s) > 1e-9) ++unmatched;
+      if (k > 0 && ev[k].kind == Mlx90393Model::Event::kWrite && ev[k - 1].kind == Mlx90393Model::Event::kStart) {
+        ++checked;
+        if (ev[k].t_s - ev[k - 1].t_s < 9 * bit * 0.99) ++fast;
+      }
+    }
+  }
+  EXPECT_GT(checked, 100);
+  EXPECT_EQ(unmatched, 0);
+  EXPECT_EQ(fast, 0);
+  EXPECT_GT(w.bus_utilisation, 0.05);
+  EXPECT_LT(w.bus_utilisation, 1.0);
+}
+
+// A moving shape: every OK sample equals the forward model at the end of
+// its own conversion (no noise here, so within half a step), and
+// QUERY_INFO is answered within 20 ms.
+TEST(SimavrBoard, FollowsASweepSampledAtEachConversionsEnd) {
+  RigOptions o;
+  o.trajectory.kind = Trajectory::Kind::kSweep;
+  o.trajectory.psi_rad = 90 * kDeg;
+  o.trajectory.sweep_period_s = 0.5;
+  o.datasheet_noise = false;
+  BoardRig rig(o);
+  ASSERT_TRUE(rig.run_until(0.3));
+  const double t_cmd = rig.board->now_s();
+  rig.send(BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO, nullptr, 0);
+  const WindowStats w = rig.run_window(0.3, 1.3);
+  print_window("sweep", w);
+  bool answered = false;
+  for (const auto& i : rig.infos(t_cmd)) answered |= i.first->t_s < t_cmd + 0.02;
+  EXPECT_TRUE(answered) << "INFO within 20 ms of QUERY_INFO";
+  for (int j = 0; j < 4; ++j) expect_valid(w, j, 400.0);
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+// Regression: RESET_SENSORS re-initialises every sensor (RT drops what was
+// converting); afterwards every sensor streams OK again, nothing is flagged
+// as an error.
+TEST(SimavrBoard, ResetSensorsKeepsEverySensorOk) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.2));
+  for (int rep = 0; rep < 3; ++rep) {
+    rig.send(BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS, nullptr, 0);
+    ASSERT_TRUE(rig.run_until(rig.board->now_s() + 0.1));
+  }
+  EXPECT_EQ(rig.infos().size(), 4u) << "INFO at start and after each of the three resets";
+  const WindowStats w = rig.run_window(0.2, 0.8);
+  for (int j = 0; j < 4; ++j) {
+    EXPECT_EQ(w.sensors[j].other + w.sensors[j].missing + w.sensors[j].saturated, 0)
+        << "sensor " << j << ": only OK or NO_SAMPLE around resets" << problems(w, j);
+    EXPECT_GE(w.sensors[j].ok, 0.9 * w.sensors[j].frames) << j;
+    EXPECT_EQ(w.sensors[j].unmatched + w.sensors[j].field_bad + w.sensors[j].utime_bad, 0) << problems(w, j);
+  }
   EXPECT_TRUE(rig.errors().empty());
-  rig.expect_no_protocol_errors();
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
 }
 
 }  // namespace

@@ -1,6 +1,6 @@
 // ballchain_simavr_board as a user runs it: first stdout line `pty: PATH`,
-// the pty carries valid frames (DATA with continuous seq, all sensors OK) at
-// the firmware's rate. The rate is measured on the frames' own clock
+// the pty carries valid frames (DATA with continuous seq, >= 95 % of the
+// samples OK, the rest at most NO_SAMPLE) at the firmware's rate. The rate is measured on the frames' own clock
 // (board_utime, emulated time), never on the wall clock: ctest runs tests in
 // parallel on busy cores and the emulator may fall behind real time.
 #include <fcntl.h>
@@ -49,7 +49,7 @@ TEST(SimavrTool, PrintsItsPtyFirstAndStreamsFramesThere) {
   std::vector<uint8_t> buf(BALLCHAIN_WIRE_MAX_PAYLOAD);
   ballchain_wire_decoder_t dec;
   ballchain_wire_decoder_init(&dec, buf.data(), buf.size());
-  int data_frames = 0;
+  int data_frames = 0, samples = 0, ok = 0, bad_status = 0;
   int64_t last_seq = -1;
   bool continuous = true;
   uint32_t first_utime = 0, last_utime = 0;
@@ -74,7 +74,11 @@ TEST(SimavrTool, PrintsItsPtyFirstAndStreamsFramesThere) {
       if (data_frames == 0) first_utime = d.board_utime;
       last_utime = d.board_utime;
       ++data_frames;
-      for (int j = 0; j < d.num_sensors; ++j) EXPECT_EQ(d.sensors[j].status, BALLCHAIN_SENSOR_OK);
+      for (int j = 0; j < d.num_sensors; ++j) {
+        ++samples;
+        if (d.sensors[j].status == BALLCHAIN_SENSOR_OK) ++ok;
+        else if (d.sensors[j].status != BALLCHAIN_SENSOR_NO_SAMPLE) ++bad_status;
+      }
       if ((last_utime - first_utime) * 1e-6 >= kSpan_s) done = true;
     }
   }
@@ -87,7 +91,10 @@ TEST(SimavrTool, PrintsItsPtyFirstAndStreamsFramesThere) {
                     << data_frames << " data frames";
   EXPECT_TRUE(continuous) << "a reader that keeps up loses no frame";
   EXPECT_EQ(dec.stats.frames_bad_crc, 0u);
-  // About 337 frames per second of board time at the default settings.
+  EXPECT_GE(ok, 0.95 * samples) << ok << " of " << samples << " samples OK";
+  EXPECT_EQ(bad_status, 0) << "every sensor is present: only OK or NO_SAMPLE";
+  // At most one frame per datasheet sequence (2033 us at the defaults: 492
+  // frames/s) of board time.
   const double rate_hz = (data_frames - 1) / ((last_utime - first_utime) * 1e-6);
   std::printf("[ measured ] %d data frames over %.3f s of board time: %.1f frames/s\n", data_frames,
               (last_utime - first_utime) * 1e-6, rate_hz);

@@ -114,9 +114,11 @@ mlx90393::BusResult TwiBus::run(uint8_t sla, uint8_t* data, uint8_t n) {
   t_done = false;
   const uint32_t t0 = micros();
   TWCR = kGo | _BV(TWSTA);
+  uint8_t polls = 0;
   while (!t_done) {
     idle_();
-    if (micros() - t0 > timeout_us_) {
+    // The clock only every 16th turn: micros() costs more than the pump.
+    if ((++polls & 15u) == 0 && micros() - t0 > timeout_us_) {
       TWCR = 0;
       t_done = true;
       clear_if_stuck();
