@@ -50,10 +50,11 @@ constexpr uint16_t kNotReadyRetry_us = 40;
 // a quarter more than the datasheet's), so a sensor whose oscillator is slow
 // is soon read only after its conversions end.
 constexpr uint16_t kPeriodStep_us = 8;
-// Sensor i's conversions end i * kStagger_us after sensor 0's: just more than
-// an RM takes (221 us at 400 kHz), so the four are read back to back, each
-// as its data arrives, and a frame closes ~0.9 ms into the 2 ms period.
-constexpr uint16_t kStagger_us = 240;
+// Sensor i's conversions end i * kStagger_us after sensor 0's: about what an
+// RM takes with the firmware's turns between bytes (~350 us at 400 kHz), so
+// the four are read back to back, each as its data arrives, and a frame
+// closes ~1.4 ms into the 2 ms period.
+constexpr uint16_t kStagger_us = 350;
 // From the start of an SB transaction to its STOP (START, address, command,
 // STOP: 20 bit times at 400 kHz, plus the interrupt's turns).
 constexpr uint16_t kCommandLead_us = 60;
@@ -63,7 +64,7 @@ constexpr uint16_t kTxStallPolls = 2000;  // >= 4 cycles each: > 0.5 ms
 enum class Phase : uint8_t {
   kDown,       // not answering: re-initialised at retry_ms
   kResetting,  // RT sent at since_us; configured after the reset time
-  kArming,     // configured; SB at due_us, in step with the others (align_burst)
+  kArming,     // configured; SB at due_us, in step with the others (aligned_sb_time)
   kStarting,   // burst running, first sample not read yet: not in frames yet
   kLive        // delivering samples: every frame waits for it
 };
@@ -81,6 +82,7 @@ struct Sensor {
   uint16_t nominal_period_us = 0;  // measurement_time_us() of the settings in force
   uint16_t period_us = 0;     // nominal, lengthened by "not ready" answers
   uint32_t retry_ms = 0;
+  bool aligned = false;       // kArming: due_us is the SB time in step with the others
   mlx90393::Settings settings;  // requested (defaults documented in mlx90393.h)
 };
 
@@ -257,35 +259,41 @@ void start_burst(uint8_t i) {
     if (st.phase != Phase::kDown) go_down(i);
     return;
   }
-  st.period_us = st.nominal_period_us;  // set by align_burst
   // The conversions start at the SB's STOP, before its answer was read.
   st.due_us = bus.last_write_end_us() + st.period_us;
   st.not_ready = false;
   st.phase = Phase::kStarting;
 }
 
-// Schedules sensor i's SB so that its conversions end kStagger_us * (i - j)
-// after those of a running sensor j with the same period (the frame's
-// samples then come one RM apart); with none, at once.
-void align_burst(uint8_t i) {
+// Sensor i is configured: it starts (SB) at the next service, in step with
+// the others (aligned_sb_time).
+void arm(uint8_t i) {
   Sensor& st = sensors[i];
-  const uint16_t period =
+  st.nominal_period_us =
       static_cast<uint16_t>(mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ));
-  st.nominal_period_us = period;
-  st.period_us = period;
+  st.period_us = st.nominal_period_us;
   st.phase = Phase::kArming;
+  st.aligned = false;
   st.due_us = micros();
+}
+
+// The time to send sensor i's SB so that its conversions end kStagger_us *
+// (i - j) after those of a running sensor j with the same period (a frame's
+// samples then come one RM apart): the first such time still ahead. False
+// when no sensor runs at that period.
+bool aligned_sb_time(uint8_t i, uint32_t now, uint32_t* sb_us) {
+  const uint16_t period = sensors[i].nominal_period_us;
   for (uint8_t j = 0; j < kNumSensors; ++j) {
     const Sensor& o = sensors[j];
     if (j == i || (o.phase != Phase::kStarting && o.phase != Phase::kLive) || o.nominal_period_us != period) continue;
     // o's next end, moved to slot i, minus the sequence and the SB's lead.
     uint32_t sb = o.due_us + static_cast<uint32_t>(static_cast<int32_t>(i - j) * kStagger_us) - period -
                   kCommandLead_us;
-    const uint32_t now = micros();
-    while (!due(sb, now + 20)) sb += period;  // the first such time still ahead
-    st.due_us = sb;
-    return;
+    while (!due(sb, now + 20)) sb += period;
+    *sb_us = sb;
+    return true;
   }
+  return false;
 }
 
 void configure_and_start(uint8_t i) {
@@ -294,7 +302,7 @@ void configure_and_start(uint8_t i) {
     note_failure(i, r);
     return;
   }
-  align_burst(i);
+  arm(i);
 }
 
 void fill_settings(ballchain_wire_sample_t& s, const mlx90393::Settings& set) {
@@ -328,6 +336,29 @@ void fill_slot(uint8_t i, uint8_t status, const mlx90393::RawSample* raw, uint32
 bool any_saturated(const mlx90393::RawSample& raw, const mlx90393::Settings& set) {
   return ballchain_wire_raw_saturated(raw.x, set.res_x) || ballchain_wire_raw_saturated(raw.y, set.res_y) ||
          ballchain_wire_raw_saturated(raw.z, set.res_z);
+}
+
+void send_frame();
+
+// The sensor whose sample starts a round: the lowest-numbered live one among
+// those with the longest period (conversions are aligned in index order,
+// aligned_sb_time), or kNumSensors if none is live.
+uint8_t round_leader() {
+  uint8_t leader = kNumSensors;
+  for (uint8_t i = 0; i < kNumSensors; ++i) {
+    if (sensors[i].phase != Phase::kLive) continue;
+    if (leader == kNumSensors || sensors[i].period_us > sensors[leader].period_us) leader = i;
+  }
+  return leader;
+}
+
+// The leader's new sample belongs to a new round: a frame that already
+// holds the others' samples goes out first (the missing ones as
+// NO_SAMPLE). Without this, a sensor that starts after the others' round
+// began would keep every later frame a round apart.
+void start_round_if_leader(uint8_t i) {
+  if (!frame_open || filled[i] || i != round_leader()) return;
+  send_frame();
 }
 
 // RM at (or after) the predicted end of conversion.
@@ -374,6 +405,7 @@ void read_sensor(uint8_t i, uint32_t now) {
   const bool recovered = st.phase == Phase::kStarting && st.failed_before;
   st.phase = Phase::kLive;
   st.failed_before = false;
+  start_round_if_leader(i);
   const mlx90393::Settings& set = devices[i].settings();
   fill_slot(i, any_saturated(raw, set) ? static_cast<uint8_t>(BALLCHAIN_SENSOR_SATURATED)
                                        : static_cast<uint8_t>(BALLCHAIN_SENSOR_OK),
@@ -392,7 +424,12 @@ void service_sensor(uint8_t i) {
       if (now - st.since_us >= mlx90393::kResetWait_us + kResetMargin_us) configure_and_start(i);
       break;
     case Phase::kArming:
-      if (due(now, st.due_us)) start_burst(i);
+      if (!due(now, st.due_us)) break;
+      if (!st.aligned) {
+        st.aligned = true;
+        if (aligned_sb_time(i, now, &st.due_us)) break;
+      }
+      start_burst(i);
       break;
     case Phase::kStarting:
     case Phase::kLive:
@@ -420,8 +457,11 @@ void maybe_send_frame() {
     if (sensors[i].phase == Phase::kLive && !filled[i]) complete = false;
   const bool timed_out = frame_open && now - frame_opened_us >= period + period / 2u;
   const bool idle = period == 0 && millis() - last_frame_ms >= kIdleFramePeriod_ms;
-  if (!complete && !timed_out && !idle) return;
+  if (complete || timed_out || idle) send_frame();
+}
 
+void send_frame() {
+  const uint32_t now = micros();
   frame.seq = seq++;
   frame.num_sensors = kNumSensors;
   for (uint8_t i = 0; i < kNumSensors; ++i) {
@@ -478,8 +518,7 @@ void apply_settings(const ballchain_wire_settings_t& w) {
       go_down(i);
       continue;
     }
-    st.phase = Phase::kArming;  // not a reference for align_burst any more
-    align_burst(i);
+    arm(i);
   }
 }
 
