@@ -202,7 +202,7 @@ uint8_t Mlx90393Model::status_bits() const {
   if (mode_ == Mode::kBurst) s |= kBurst;
   if (mode_ == Mode::kWakeOnChange) s |= kWoc;
   if (mode_ == Mode::kSingle) s |= kSingle;
-  if (reset_flag_) s |= kReset;
+  if (reset_flag_ && !fault_no_reset_flag_) s |= kReset;
   return s;
 }
 
@@ -482,7 +482,8 @@ void Mlx90393Model::execute(double t_s) {
         break;
       }
       const uint8_t r = cmd_[3] >> 2;
-      regs_[r & 0x3F] = static_cast<uint16_t>((cmd_[1] << 8) | cmd_[2]);
+      if (static_cast<int>(r & 0x3F) != fault_write_ignored_reg_)
+        regs_[r & 0x3F] = static_cast<uint16_t>((cmd_[1] << 8) | cmd_[2]);
       reply_status(0);
       break;
     }

@@ -98,6 +98,13 @@ class Mlx90393Model {
   /// command).
   void set_present(bool present, double t_s = 0.0);
   bool present() const { return present_; }
+  /// Faults a real part can have, for the tests of the master's checks: RT
+  /// never sets the RS bit; writes to register `reg` are ignored (its
+  /// read-back then differs from what was written).
+  void set_fault_no_reset_flag(bool on) { fault_no_reset_flag_ = on; }
+  void set_fault_write_ignored(int reg) { fault_write_ignored_reg_ = reg; }
+  /// Sets a register as a previous user left it (power-up values otherwise).
+  void poke_register(uint8_t r, uint16_t value) { regs_[r & 0x3F] = value; }
 
   // ---- bus events ----
   /// START (or repeated START) with this device's address; returns ACK.
@@ -195,6 +202,8 @@ class Mlx90393Model {
   // device state
   Mode mode_ = Mode::kIdle;
   bool reset_flag_ = true;
+  bool fault_no_reset_flag_ = false;
+  int fault_write_ignored_reg_ = -1;
   double reset_done_s_ = 0.0;
   Conversion conv_;            // settings of the single measurement / burst in force
   // single measurement

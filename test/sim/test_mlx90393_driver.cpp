@@ -125,6 +125,37 @@ TEST(Mlx90393Driver, BeginSendsTheDatasheetSequenceAndConfigures) {
   EXPECT_TRUE(dev.protocol_errors().empty()) << dev.protocol_errors()[0];
 }
 
+TEST(Mlx90393Driver, BeginSetsRegister1ForBurstAndKeepsItsOtherBits) {
+  ballchain::sim::Mlx90393Model dev(0x0C);
+  // A previous user left TCMP_EN (bit 10), EXT_TRG (11), WOC_DIFF (12), a
+  // burst data rate of 5 and BURST_SEL t only; COMM_MODE (bits 14:13) = 3.
+  dev.poke_register(1, (3u << 13) | (1u << 12) | (1u << 11) | (1u << 10) | (0x1u << 6) | 5u);
+  FakeBus bus(dev);
+  mlx90393::Mlx90393 mlx(bus, 0x0C);
+  // reconfigure(): the settings change at run time (no RT, which would load
+  // the power-up values).
+  ASSERT_EQ(mlx.reconfigure(mlx90393::Settings{}), Result::kOk);
+  // BURST_DATA_RATE 0, BURST_SEL zyx (0xE << 6), TCMP_EN/EXT_TRG/WOC_DIFF 0,
+  // COMM_MODE kept.
+  EXPECT_EQ(dev.reg(1), (3u << 13) | (0xEu << 6));
+}
+
+TEST(Mlx90393Driver, AResetWithoutTheRsBitIsRefused) {
+  ballchain::sim::Mlx90393Model dev(0x0C);
+  dev.set_fault_no_reset_flag(true);
+  FakeBus bus(dev);
+  mlx90393::Mlx90393 mlx(bus, 0x0C);
+  EXPECT_EQ(mlx.begin(mlx90393::Settings{}), Result::kNoResetFlag);
+}
+
+TEST(Mlx90393Driver, ARegister1ThatDoesNotTakeTheWriteIsAVerifyMismatch) {
+  ballchain::sim::Mlx90393Model dev(0x0C);
+  dev.set_fault_write_ignored(1);
+  FakeBus bus(dev);
+  mlx90393::Mlx90393 mlx(bus, 0x0C);
+  EXPECT_EQ(mlx.begin(mlx90393::Settings{}), Result::kVerifyMismatch);
+}
+
 TEST(Mlx90393Driver, MeasuresWithGainAndResolutionApplied) {
   ballchain::sim::Mlx90393Model dev(0x0C);
   dev.set_field_source([](double) { return std::array<double, 3>{30e-6, -45e-6, 121e-6}; });

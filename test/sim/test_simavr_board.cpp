@@ -129,6 +129,31 @@ TEST(SimavrBoard, OneSensorAbsentFromTheStart) {
   expect_no_protocol_errors(rig);
 }
 
+// A sensor whose reset is not acknowledged (RS bit) or whose register 1
+// does not take the burst setup is never used: DEVICE_ERROR / CONFIG_ERROR
+// in every frame and an ERROR frame, while the others stream.
+TEST(SimavrBoard, ASensorFailingItsStartUpChecksIsFlaggedNotUsed) {
+  BoardRig rig(static_options());
+  rig.board->sensor(1).set_fault_no_reset_flag(true);  // 0x0D
+  rig.board->sensor(3).set_fault_write_ignored(1);     // 0x0F
+  const WindowStats w = rig.run_window(0.5, 2.5);
+  print_window("0x0D without RS, 0x0F register 1 stuck", w);
+  for (int j : {0, 2}) expect_valid(w, j, 400.0);
+  EXPECT_EQ(w.sensors[1].ok, 0);
+  EXPECT_EQ(w.sensors[3].ok, 0);
+  bool status = false, verify = false;
+  for (const auto& e : rig.errors()) {
+    status |= e.second.address == 0x0D && e.second.code == BALLCHAIN_ERROR_STATUS;
+    verify |= e.second.address == 0x0F && e.second.code == BALLCHAIN_ERROR_CONFIG_VERIFY;
+  }
+  EXPECT_TRUE(status) << "an ERROR frame STATUS for 0x0D";
+  EXPECT_TRUE(verify) << "an ERROR frame CONFIG_VERIFY for 0x0F";
+  for (const auto& x : rig.data(0.5)) {
+    EXPECT_EQ(x.d.sensors[1].status, BALLCHAIN_SENSOR_DEVICE_ERROR);
+    EXPECT_EQ(x.d.sensors[3].status, BALLCHAIN_SENSOR_CONFIG_ERROR);
+  }
+}
+
 TEST(SimavrBoard, OneSensorRemovedMidRun) {
   BoardRig rig(static_options());
   ASSERT_TRUE(rig.run_until(0.5));
