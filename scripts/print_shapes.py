@@ -3,6 +3,12 @@
 
 A short example of an LCM subscriber in Python, with the types lcm-gen
 writes into the build tree (build/release/src/lcm/gen/python/ballchain).
+A channel whose name ends in RAW or STATUS is decoded as raw_field_t
+(sequence, per-sensor status, 6 = saturated, 7 = no sample, and how long
+before the frame's close each conversion ended) or status_t (counters,
+samples_saturated). A shape's latency runs from its measurement (utime: the
+end of conversion of the sensors used, board clock mapped to host time) to
+its publication.
 
 Debian has no python3-lcm package, so when the `lcm` module is not
 installed this script receives LCM's UDP multicast itself: a message
@@ -36,23 +42,37 @@ def main():
     args = p.parse_args()
     sys.path.insert(0, args.types)
     try:
-        from ballchain import shape_t
+        from ballchain import raw_field_t, shape_t, status_t
     except ImportError:
         sys.exit("print_shapes.py: no generated types in %s (build first: cmake --preset release && "
                  "cmake --build --preset release, or pass --types)" % args.types)
 
     state = {"printed": 0, "last": 0.0}
 
+    def line(msg):
+        if args.channel.endswith("RAW"):
+            before_close = " ".join("%d" % (msg.board_utime - t) for t in msg.sample_utime)
+            return ("seq %8d  sensors %d  status %s  conversions ended (%s) us before the frame closed"
+                    % (msg.seq, msg.num_sensors, list(msg.sensor_status), before_close))
+        if args.channel.endswith("STATUS"):
+            return ("connected %d  frames_ok %d  bad %d  dropped %d  samples_saturated %d  %.0f frames/s  "
+                    "latency p50 %.0f us max %.0f us"
+                    % (msg.device_connected, msg.frames_ok, msg.frames_bad_crc, msg.frames_dropped,
+                       msg.samples_saturated, msg.frame_rate_hz, msg.latency_p50_us, msg.latency_max_us))
+        return ("seq %8d  phi %7.1f deg  psi %6.1f deg  tip (%6.1f, %6.1f, %6.1f) mm  status %d  latency %4d us"
+                % (msg.seq, math.degrees(msg.phi_rad), math.degrees(msg.psi_rad),
+                   1e3 * msg.tip_m[0], 1e3 * msg.tip_m[1], 1e3 * msg.tip_m[2], msg.status, msg.latency_us))
+
+    msg_type = raw_field_t if args.channel.endswith("RAW") else (
+        status_t if args.channel.endswith("STATUS") else shape_t)
+
     def on_shape(data):
-        msg = shape_t.decode(data)
+        msg = msg_type.decode(data)
         now = time.monotonic()
         if args.rate_hz > 0 and now - state["last"] < 1.0 / args.rate_hz:
             return
         state["last"] = now
-        print("seq %8d  phi %7.1f deg  psi %6.1f deg  tip (%6.1f, %6.1f, %6.1f) mm  status %d  latency %4d us"
-              % (msg.seq, math.degrees(msg.phi_rad), math.degrees(msg.psi_rad),
-                 1e3 * msg.tip_m[0], 1e3 * msg.tip_m[1], 1e3 * msg.tip_m[2], msg.status, msg.latency_us),
-              flush=True)
+        print(line(msg), flush=True)
         state["printed"] += 1
 
     def done():

@@ -5,6 +5,7 @@
 // "raised" flag) and register addresses.
 #include "simavr_board.hpp"
 
+#include <simavr/avr_ioport.h>
 #include <simavr/avr_twi.h>
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
@@ -34,6 +35,8 @@ constexpr uint8_t kStMrSlaAck = 0x40, kStMrSlaNack = 0x48, kStMrDataAck = 0x50, 
 constexpr uint8_t kStNoInfo = 0xF8;
 // Bus time of each operation, in SCL periods.
 constexpr int kStartBits = 1, kByteBits = 9, kStopBits = 1;
+// The TWI's pins: SDA PC4, SCL PC5.
+constexpr uint8_t kSdaBit = 0x10, kSclBit = 0x20;
 
 // simavr logs to stdout by default; stdout belongs to the tools (`pty: PATH`
 // first). Errors go to stderr, the rest is dropped.
@@ -95,6 +98,21 @@ SimavrBoard::SimavrBoard(const std::string& elf_path, const std::vector<uint8_t>
   take(r_twsr_, &SimavrBoard::twsr_write);
   avr_->data[r_twsr_] = kStNoInfo;
   avr_->data[r_twdr_] = 0xFF;
+
+  // Port C: the TWI's pins, followed while the TWI is off (bus clear).
+  for (avr_io_t* io = avr_->io_port; io != nullptr; io = io->next) {
+    if (io->kind == nullptr || std::strcmp(io->kind, "port") != 0) continue;
+    auto* port = reinterpret_cast<avr_ioport_t*>(io);
+    if (port->name != 'C') continue;
+    r_portc_ = port->r_port;
+    r_ddrc_ = port->r_ddr;
+  }
+  if (r_portc_ != 0x28 || r_ddrc_ != 0x27) throw std::runtime_error("unexpected port C in simavr's atmega328p");
+  sda_pin_ = avr_io_getirq(avr_, AVR_IOCTL_IOPORT_GETIRQ('C'), 4);
+  avr_irq_register_notify(avr_iomem_getirq(avr_, r_portc_, nullptr, AVR_IOMEM_IRQ_ALL), &SimavrBoard::on_port_c,
+                          this);
+  avr_irq_register_notify(avr_iomem_getirq(avr_, r_ddrc_, nullptr, AVR_IOMEM_IRQ_ALL), &SimavrBoard::on_port_c,
+                          this);
 
   // micros() counts from the first write of Timer0's clock select.
   avr_irq_register_notify(avr_iomem_getirq(avr_, kTccr0b, nullptr, AVR_IOMEM_IRQ_ALL), &SimavrBoard::on_tccr0b,
@@ -215,7 +233,13 @@ void SimavrBoard::twi_control(uint8_t v) {
     if (old & kTwen) twi_disable();
     return;
   }
-  if (!(old & kTwen)) twi_status(kStNoInfo, false);
+  if (!(old & kTwen)) {
+    twi_status(kStNoInfo, false);
+    if (twi_off_) {
+      twi_off_ = false;
+      clears_.back().t_on_s = now_s();
+    }
+  }
   if (!clear_int || op_ != TwiOp::kNone) return;
   const uint8_t status = avr_->data[r_twsr_] & 0xF8;
   if (nv & kTwsto) {
@@ -253,11 +277,14 @@ void SimavrBoard::twi_start_op(TwiOp op, int bits, uint8_t byte, bool ack) {
   const uint64_t cycles = static_cast<uint64_t>(bits) * bit_cycles();
   op_begin_cycle_ = avr_->cycle;
   op_end_cycle_ = avr_->cycle + cycles;
+  // SDA held low by a slave: the operation never completes (TWINT stays low).
+  if (sda_held_) return;
   avr_cycle_timer_register(avr_, cycles, &SimavrBoard::twi_done, this);
 }
 
 uint64_t SimavrBoard::twi_done(avr_t*, uint64_t, void* param) {
-  static_cast<SimavrBoard*>(param)->twi_complete();
+  auto* self = static_cast<SimavrBoard*>(param);
+  if (!self->sda_held_) self->twi_complete();  // held since it started: stuck
   return 0;
 }
 
@@ -341,6 +368,66 @@ void SimavrBoard::twi_disable() {
   end_transaction(now_s(), false);
   avr_->data[r_twcr_] = static_cast<uint8_t>(avr_->data[r_twcr_] & ~kTwsto);
   twi_status(kStNoInfo, false);
+  // From here the pins are port pins: follow the lines.
+  twi_off_ = true;
+  BusClear c;
+  c.t_off_s = now_s();
+  c.sda_held_at_off = sda_held_;
+  clears_.push_back(c);
+  scl_ = true;  // the TWI released both lines
+  sda_ = !sda_held_;
+  update_lines();
+}
+
+// ---- bus fault: a slave holding SDA low ----
+
+void SimavrBoard::hold_sda_low(int clocks_to_release) {
+  sda_held_ = true;
+  hold_release_after_ = clocks_to_release;
+  hold_pulses_ = 0;
+  hold_stops_ = 0;
+  if (twi_off_) sda_ = false;
+  set_sda_pin();
+}
+
+void SimavrBoard::set_sda_pin() {
+  // simavr 1.6 sets PINx from the pin IRQ, and raises that IRQ again (to 1)
+  // on every PORTx/DDRx write while the pull-up is on; an "external" value
+  // for the pin takes the pull-up's place, so SDA keeps reading low.
+  avr_ioport_external_t e{};
+  e.name = 'C';
+  e.mask = sda_held_ ? kSdaBit : 0;
+  e.value = 0;
+  avr_ioctl(avr_, AVR_IOCTL_IOPORT_SET_EXTERNAL('C'), &e);
+  const bool master_low = (avr_->data[r_ddrc_] & kSdaBit) && !(avr_->data[r_portc_] & kSdaBit);
+  avr_raise_irq(sda_pin_, (sda_held_ || master_low) ? 0 : 1);  // released: the bus pull-up
+}
+
+void SimavrBoard::on_port_c(avr_irq_t*, uint32_t, void* param) { static_cast<SimavrBoard*>(param)->update_lines(); }
+
+void SimavrBoard::update_lines() {
+  if (!twi_off_) return;  // the TWI drives the pins
+  const uint8_t ddr = avr_->data[r_ddrc_], port = avr_->data[r_portc_];
+  // Open drain with bus pull-ups: low only while driven low as an output.
+  const bool scl = !((ddr & kSclBit) && !(port & kSclBit));
+  const bool master_sda_low = (ddr & kSdaBit) && !(port & kSdaBit);
+  BusClear& c = clears_.back();
+  if (scl && !scl_) {
+    ++c.scl_pulses;
+    ++hold_pulses_;
+  } else if (!scl && scl_ && sda_held_ && hold_release_after_ >= 0 && hold_pulses_ >= hold_release_after_) {
+    // The slave's last clock ended: it lets SDA go while SCL is low.
+    sda_held_ = false;
+    c.released = true;
+    set_sda_pin();
+  }
+  const bool sda = !master_sda_low && !sda_held_;
+  if (sda && !sda_ && scl) {  // SDA rising while SCL high: a STOP
+    ++c.stops;
+    ++hold_stops_;
+  }
+  scl_ = scl;
+  sda_ = sda;
 }
 
 }  // namespace ballchain::sim

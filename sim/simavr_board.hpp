@@ -16,6 +16,15 @@
 // bit, 22.5 us per byte. The sensors see each event at the emulated time it
 // ends on the bus: the address (on_start) and each byte at the end of its
 // 9th bit, the STOP (on_stop, where a command executes) at its end.
+//
+// Bus fault: hold_sda_low() makes a slave hold SDA low (a sensor reset in
+// the middle of a byte): no TWI operation completes (TWINT never rises, as
+// the master cannot make a START while SDA is low) and PC4 (SDA) reads low.
+// While the TWI is off (TWEN 0) the board follows PORTC/DDRC as an
+// open-drain bus with pull-ups (a line is low only while its pin is an
+// output driving 0), counts the SCL pulses and the STOPs the firmware makes
+// by hand, and the slave lets SDA go at the SCL falling edge that ends its
+// last clock.
 #include <cstdint>
 #include <deque>
 #include <functional>
@@ -89,6 +98,27 @@ class SimavrBoard {
   const std::vector<BusEvent>& bus_events() const { return events_; }
   const std::vector<BusTransaction>& bus_transactions() const { return txns_; }
 
+  // ---- bus fault: a slave holding SDA low ----
+  /// One period with the TWI off (TWEN 1 -> 0 -> 1), e.g. a bus clear.
+  struct BusClear {
+    double t_off_s = 0, t_on_s = -1;  ///< t_on_s < 0 while the TWI is still off
+    bool sda_held_at_off = false;      ///< a slave held SDA low when the TWI went off
+    int scl_pulses = 0;                ///< SCL low -> high made by the master
+    int stops = 0;                     ///< SDA rising (master released it) while SCL high
+    bool released = false;             ///< the slave let SDA go in this period
+  };
+  /// From now on a slave holds SDA low; it lets go after `clocks_to_release`
+  /// SCL clocks made with the TWI off (at the falling edge ending the last
+  /// one), never if < 0.
+  void hold_sda_low(int clocks_to_release);
+  bool sda_held() const { return sda_held_; }
+  /// SCL pulses (low -> high, TWI off) since the last hold_sda_low().
+  int hold_scl_pulses() const { return hold_pulses_; }
+  /// STOPs (SDA rising while SCL high, TWI off) since the last hold_sda_low().
+  int hold_stops() const { return hold_stops_; }
+  /// Every TWI-off period since reset (starting with a TWEN 1 -> 0).
+  const std::vector<BusClear>& bus_clears() const { return clears_; }
+
   // ---- board clock ----
   /// Emulated time at which the firmware's Timer0 started (micros() = 0);
   /// negative before init() ran.
@@ -110,6 +140,9 @@ class SimavrBoard {
   void twi_complete();
   void twi_disable();
   void twi_status(uint8_t status, bool interrupt);
+  static void on_port_c(avr_irq_t* irq, uint32_t value, void* param);
+  void update_lines();
+  void set_sda_pin();
   uint32_t bit_cycles() const;
   void log_event(BusEvent::Kind k, uint8_t byte, bool ack);
   void begin_transaction(double t_s);
@@ -142,6 +175,17 @@ class SimavrBoard {
   std::vector<BusTransaction> txns_;
 
   double micros_origin_s_ = -1.0;
+
+  // Bus fault and the lines while the TWI is off.
+  uint16_t r_portc_ = 0, r_ddrc_ = 0;
+  avr_irq_t* sda_pin_ = nullptr;
+  bool sda_held_ = false;
+  int hold_release_after_ = -1;
+  int hold_pulses_ = 0, hold_stops_ = 0;
+  bool release_at_fall_ = false;  // the last clock is high: SDA goes at its falling edge
+  bool twi_off_ = false;          // after a TWEN 1 -> 0, until TWEN is set again
+  bool scl_ = true, sda_ = true;  // bus levels while the TWI is off
+  std::vector<BusClear> clears_;
 };
 
 }  // namespace ballchain::sim

@@ -162,6 +162,135 @@ TEST(SetupFile, WrittenFileReadsBackTheSame) {
   std::remove(path.c_str());
 }
 
+TEST(SetupSettings, AbsentMeansNoneAndTheFirmwareDefaults) {
+  const ballchain::Setup s = parse_setup(kValid, "src.yaml");
+  for (const auto& sensor : s.sensors) EXPECT_FALSE(sensor.settings.has_value());
+  // The defaults a sensor gets once any `settings:` names it: the firmware's.
+  const SensorSettings d;
+  EXPECT_EQ(d.gain_sel, 7);
+  EXPECT_EQ(d.hallconf, 0xC);
+  EXPECT_EQ(d.res, (std::array<int, 3>{0, 0, 0}));
+  EXPECT_EQ(d.osr, 0);
+  EXPECT_EQ(d.dig_filt, 2);
+  EXPECT_EQ(d.period_us(), 2033);  // 220 + 360 + 3 (67 + 64 (2 + 4)) + 100
+}
+
+TEST(SetupSettings, TopLevelForEverySensorAndPerSensorKeysOverIt) {
+  const std::string yaml = replace(kValid, "name: s1, ", "name: s1, settings: {res: [1, 2, 3], dig_filt: 4}, ") +
+                           "settings: {gain_sel: 5, res: 1, osr: 1, dig_filt: 3}\n";
+  const ballchain::Setup s = parse_setup(yaml, "src.yaml");
+  ASSERT_TRUE(s.sensors[0].settings.has_value());
+  const SensorSettings& a = *s.sensors[0].settings;
+  EXPECT_EQ(a.gain_sel, 5);
+  EXPECT_EQ(a.hallconf, 0xC);
+  EXPECT_EQ(a.res, (std::array<int, 3>{1, 1, 1}));
+  EXPECT_EQ(a.osr, 1);
+  EXPECT_EQ(a.dig_filt, 3);
+  ASSERT_TRUE(s.sensors[1].settings.has_value());
+  const SensorSettings& b = *s.sensors[1].settings;  // its own res and dig_filt, the rest from the top level
+  EXPECT_EQ(b.gain_sel, 5);
+  EXPECT_EQ(b.res, (std::array<int, 3>{1, 2, 3}));
+  EXPECT_EQ(b.osr, 1);
+  EXPECT_EQ(b.dig_filt, 4);
+  EXPECT_EQ(b.period_us(), 220 + 360 + 3 * (67 + 64 * 2 * (2 + 16)) + 100);
+  // Only a per-sensor map: that sensor gets it over the firmware defaults,
+  // the other none.
+  const std::string own = replace(kValid, "name: s1, ", "name: s1, settings: {osr: 2}, ");
+  const ballchain::Setup t = parse_setup(own, "src.yaml");
+  EXPECT_FALSE(t.sensors[0].settings.has_value());
+  ASSERT_TRUE(t.sensors[1].settings.has_value());
+  EXPECT_EQ(*t.sensors[1].settings, (SensorSettings{7, 0xC, {0, 0, 0}, 2, 2}));
+}
+
+TEST(SetupSettings, KeysTypesAndRangesAreOneLineErrors) {
+  expect_error(kValid + "settings: {gain: 5}\n", "settings.gain", "unknown key");
+  expect_error(kValid + "settings: {gain_sel: 8}\n", "settings.gain_sel", "must be 0..7, got 8");
+  expect_error(kValid + "settings: {gain_sel: -1}\n", "settings.gain_sel", "must be 0..7, got -1");
+  expect_error(kValid + "settings: {gain_sel: high}\n", "settings.gain_sel", "expected an integer, got 'high'");
+  expect_error(kValid + "settings: {osr: 4}\n", "settings.osr", "must be 0..3, got 4");
+  expect_error(kValid + "settings: {osr: 1.5}\n", "settings.osr", "expected an integer");
+  expect_error(kValid + "settings: {dig_filt: 8}\n", "settings.dig_filt", "must be 0..7, got 8");
+  expect_error(kValid + "settings: {res: 4}\n", "settings.res", "must be 0..3, got 4");
+  expect_error(kValid + "settings: {res: [0, 1]}\n", "settings.res", "expected one integer or 3");
+  expect_error(kValid + "settings: {res: [0, 1, 9]}\n", "settings.res[2]", "must be 0..3, got 9");
+  expect_error(kValid + "settings: {res: {x: 1}}\n", "settings.res", "expected an integer 0..3 or \\[x, y, z\\]");
+  expect_error(kValid + "settings: {hallconf: 0}\n", "settings.hallconf", "fixed at 0xC");
+  expect_error(kValid + "settings: 7\n", "settings", "expected a mapping");
+  expect_error(replace(kValid, "name: s1, ", "name: s1, settings: {osr: 9}, "), "sensors[1].settings.osr",
+               "must be 0..3, got 9");
+  expect_error(replace(kValid, "name: s1, ", "name: s1, settings: {rate: 9}, "), "sensors[1].settings.rate",
+               "unknown key");
+}
+
+TEST(SetupSettings, TheDatasheetsForbiddenOsrDigFiltPairsAreRejectedAtLoad) {
+  // HALLCONF 0xC: (OSR, DIG_FILT) = (0, 0), (0, 1), (1, 0) are not permitted.
+  for (const auto& pair : {std::pair<int, int>{0, 0}, {0, 1}, {1, 0}}) {
+    const std::string map = "{osr: " + std::to_string(pair.first) + ", dig_filt: " + std::to_string(pair.second) + "}";
+    const std::string what = "OSR " + std::to_string(pair.first) + " with DIG_FILT " + std::to_string(pair.second) +
+                             " is not allowed at HALLCONF 0xC";
+    expect_error(kValid + "settings: " + map + "\n", "settings", what);
+    expect_error(replace(kValid, "name: s0, ", "name: s0, settings: " + map + ", "), "sensors[0].settings",
+                 what);
+  }
+  // DIG_FILT 1 alone is forbidden with the default OSR 0.
+  expect_error(kValid + "settings: {dig_filt: 1}\n", "settings", "OSR 0 with DIG_FILT 1");
+  // A per-sensor override that makes the merged pair forbidden names the sensor.
+  expect_error(replace(kValid, "name: s1, ", "name: s1, settings: {dig_filt: 0}, ") + "settings: {osr: 1}\n",
+               "sensors[1].settings", "OSR 1 with DIG_FILT 0");
+  // ... and overrides that make every sensor's pair allowed are fine.
+  const ballchain::Setup ok = parse_setup(
+      replace(replace(kValid, "name: s0, ", "name: s0, settings: {dig_filt: 2}, "), "name: s1, ",
+              "name: s1, settings: {dig_filt: 2}, ") +
+          "settings: {dig_filt: 1}\n",
+      "src.yaml");
+  EXPECT_EQ(ok.sensors[0].settings->dig_filt, 2);
+  // Setups built in code are checked too.
+  ballchain::Setup code = parse_setup(kValid, "code");
+  code.sensors[1].settings = SensorSettings{7, 0xC, {0, 0, 0}, 1, 0};
+  try {
+    validate_setup(code, "code");
+    ADD_FAILURE();
+  } catch (const SetupError& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("code: sensors[1].settings: OSR 1 with DIG_FILT 0", 0), 0u) << e.what();
+  }
+  code.sensors[1].settings = SensorSettings{7, 0x0, {0, 0, 0}, 0, 2};
+  EXPECT_THROW(validate_setup(code, "code"), SetupError);
+}
+
+TEST(SetupSettings, RuleOverEveryCombinationIsTheDatasheetList) {
+  int allowed = 0;
+  for (int g = -1; g <= 8; ++g) {
+    for (int h : {0x0, 0xB, 0xC, 0xD}) {
+      for (int r = -1; r <= 4; ++r) {
+        for (int osr = -1; osr <= 4; ++osr) {
+          for (int df = -1; df <= 8; ++df) {
+            const SensorSettings s{g, h, {r, 0, 3}, osr, df};
+            const bool in_range = g >= 0 && g <= 7 && h == 0xC && r >= 0 && r <= 3 && osr >= 0 && osr <= 3 &&
+                                  df >= 0 && df <= 7;
+            const bool forbidden = (osr == 0 && df == 0) || (osr == 0 && df == 1) || (osr == 1 && df == 0);
+            ASSERT_EQ(sensor_settings_allowed(s), in_range && !forbidden)
+                << g << " " << h << " " << r << " " << osr << " " << df << ": " << sensor_settings_problem(s);
+            allowed += in_range && !forbidden;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_EQ(allowed, 8 * 4 * 29);
+}
+
+TEST(SetupSettings, WrittenFileKeepsEverySensorsSettings) {
+  ballchain::Setup s = load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml");
+  s.sensors[0].settings = SensorSettings{5, 0xC, {1, 1, 2}, 1, 1};
+  s.sensors[3].settings = SensorSettings{};
+  const ballchain::Setup r = parse_setup(setup_to_yaml(s), "written");
+  EXPECT_EQ(r.sensors[0].settings, s.sensors[0].settings);
+  EXPECT_FALSE(r.sensors[1].settings.has_value());
+  EXPECT_FALSE(r.sensors[2].settings.has_value());
+  EXPECT_EQ(r.sensors[3].settings, SensorSettings{});
+  EXPECT_EQ(setup_to_yaml(r), setup_to_yaml(s));
+}
+
 TEST(SetupFile, FailedWriteLeavesNoFile) {
   const ballchain::Setup s = load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml");
   EXPECT_THROW(save_setup(s, "/nonexistent-dir/out.yaml"), SetupError);

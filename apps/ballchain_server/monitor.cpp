@@ -141,11 +141,17 @@ int main(int argc, char** argv) {
       std::snprintf(psi, sizeof psi, "%7.1f     n/a", s.psi_rad * kDeg);
       std::snprintf(err, sizeof err, "%16s", "no truth");
     }
-    std::printf("%6.1f | %s | %s | %7.1f %7.1f %8.1f | %16s | %7.0f %7.0f | %5.0f %6.0f | %s%s\n",
+    char saturated[48] = "";
+    if (v.have_status && v.status.samples_saturated > 0) {
+      std::snprintf(saturated, sizeof saturated, ", %lld saturated samples",
+                    static_cast<long long>(v.status.samples_saturated));
+    }
+    std::printf("%6.1f | %s | %s | %7.1f %7.1f %8.1f | %16s | %7.0f %7.0f | %5.0f %6.0f | %s%s%s\n",
                 (now - start_ns) * 1e-9, phi, psi, 1e3 * s.tip_m[0], 1e3 * s.tip_m[1], 1e3 * s.tip_m[2], err,
                 v.have_status ? v.status.frame_rate_hz : 0.0, v.have_status ? v.status.estimate_rate_hz : 0.0,
                 v.have_status ? v.status.latency_p50_us : 0.0, v.have_status ? v.status.latency_max_us : 0.0,
-                status_name(s.status), v.have_status && !v.status.device_connected ? ", DEVICE DISCONNECTED" : "");
+                status_name(s.status), v.have_status && !v.status.device_connected ? ", DEVICE DISCONNECTED" : "",
+                saturated);
     std::fflush(stdout);
   }
   if (v.matched > 0) {

@@ -1,17 +1,29 @@
-// ballchain_sim: a simulated sensor board (DESIGN.md section 6).
+// ballchain_sim: a simulated sensor board (wire protocol 2, docs/protocol.md).
 //
 // Writes the firmware's DATA frames (the shared encoder, ballchain_wire.h)
-// to a pty: the field of each sensor from the forward model along a
-// trajectory, plus the setup's background offsets, plus Gaussian noise,
-// quantised to MLX90393 counts at the firmware's defaults (GAIN_SEL 7,
-// HALLCONF 0xC, RES 0: 0.150 uT per LSB on x and y, 0.242 uT on z) and
-// clipped to the 16-bit range. INFO once a second and on QUERY_INFO.
+// to a pty at --rate-hz: the field of each sensor from the forward model
+// along a trajectory, plus the setup's background offsets, plus Gaussian
+// noise, quantised to MLX90393 counts at each sensor's settings (the
+// firmware defaults GAIN_SEL 7, HALLCONF 0xC, RES 0, OSR 0, DIG_FILT 2 until
+// the host sends CMD_SET_SETTINGS: 0.150 uT per LSB on x and y, 0.242 uT on
+// z, doubled per RES step). A count beyond the range of its RES is clamped
+// at the limit and the sample flagged saturated (status 6). Each sample
+// carries the board time of the end of its conversion (sample_utime), a few
+// tens of microseconds before the frame's close (board_utime).
+// INFO at start, once a second, on QUERY_INFO, RESET_SENSORS and an
+// accepted SET_SETTINGS (per-sensor settings and period_us from the datasheet
+// sequence, conversion_us the longest); a refused SET_SETTINGS
+// (ballchain_wire_settings_allowed, or an address no sensor has) is answered
+// by ERROR BAD_SETTINGS and changes nothing.
 // The ground truth goes on LCM as shape_t on PREFIX TRUTH with the frame's
 // sequence number. First stdout line: `pty: PATH`. Runs until SIGINT/SIGTERM
 // (or --frames / --duration-s).
 //
 // Test hooks: --link (a symlink to the pty that survives --reopen-after-s),
-// --garbage-every, --bad-crc-every.
+// --garbage-every, --bad-crc-every, --reset-after-s (the board restarts:
+// sequence, clock and settings from scratch), --ignore-settings (accept
+// SET_SETTINGS but keep the old settings), --refuse-settings (refuse every
+// SET_SETTINGS).
 #include <CLI/CLI.hpp>
 #include <fcntl.h>
 #include <poll.h>
@@ -44,8 +56,15 @@ std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop.store(true); }
 
 constexpr double kPi = 3.14159265358979323846;
-constexpr std::uint8_t kGainSel = 7;
-constexpr std::uint8_t kHallconf = 0xC;
+/// One simulated MLX90393's settings (the firmware's defaults at start).
+struct SimSensor {
+  std::uint8_t address = 0;
+  std::uint8_t gain_sel = 7, hallconf = 0xC, res[3] = {0, 0, 0}, osr = 0, dig_filt = 2;
+  /// The datasheet conversion sequence at these settings, us.
+  int period_us() const {
+    return 220 + 360 + 3 * (67 + 64 * (1 << osr) * (2 + (1 << dig_filt))) + 100;
+  }
+};
 
 /// A pty whose master this process writes; the slave is held open too, so
 /// its settings (raw) stay and a reader may come and go.
@@ -94,12 +113,28 @@ bool update_link(const std::string& link, const std::string& target) {
 
 std::int64_t steady_ns() { return ballchain::lcm::steady_ns(); }
 
-/// Counts from a field in tesla at GAIN_SEL 7, RES 0 (two's complement).
-std::uint16_t to_counts(double field_T, int axis) {
-  const double lsb_T = ballchain_wire_sensitivity_nT(static_cast<std::uint8_t>(axis), kGainSel, 0, kHallconf) * 1e-9;
-  double counts = std::round(field_T / lsb_T);
-  counts = std::min(32767.0, std::max(-32768.0, counts));
-  return static_cast<std::uint16_t>(static_cast<std::int16_t>(counts));
+/// The raw word of a field in tesla at the sensor's GAIN_SEL and RES,
+/// clamped at the limits of the RES's output (RES 0/1 two's complement
+/// -32768..32767; RES 2 0..65535, offset 32768; RES 3 0..32767, offset
+/// 16384). *saturated is set when the word sits at a limit.
+std::uint16_t to_counts(double field_T, int axis, const SimSensor& s, bool* saturated) {
+  const std::uint8_t res = s.res[axis];
+  const double lsb_T =
+      ballchain_wire_sensitivity_nT(static_cast<std::uint8_t>(axis), s.gain_sel, res, s.hallconf) * 1e-9;
+  const double offset = res == 2 ? 32768.0 : (res == 3 ? 16384.0 : 0.0);
+  const double lo = res <= 1 ? -32768.0 : 0.0, hi = res <= 1 ? 32767.0 : (res == 2 ? 65535.0 : 32767.0);
+  const double counts = std::min(hi, std::max(lo, std::round(field_T / lsb_T) + offset));
+  const std::uint16_t word = res <= 1 ? static_cast<std::uint16_t>(static_cast<std::int16_t>(counts))
+                                      : static_cast<std::uint16_t>(counts);
+  if (ballchain_wire_raw_saturated(word, res)) *saturated = true;
+  return word;
+}
+
+std::string describe(const ballchain_wire_settings_t& c) {
+  char buf[128];
+  std::snprintf(buf, sizeof buf, "address 0x%02X: GAIN_SEL %d, HALLCONF 0x%X, RES %d/%d/%d, OSR %d, DIG_FILT %d",
+                c.address, c.gain_sel, c.hallconf, c.res_x, c.res_y, c.res_z, c.osr, c.dig_filt);
+  return buf;
 }
 
 }  // namespace
@@ -108,10 +143,10 @@ int main(int argc, char** argv) {
   CLI::App app{"ballchain_sim: a simulated ballchain sensor board on a pty"};
   std::string setup_path, lcm_url, prefix = "BALLCHAIN_", trajectory = "sweep", link;
   double rate_hz = 500, phi_deg = 0, psi_deg = 60, noise_uT = 1.0, sweep_period_s = 10, duration_s = 0;
-  double reopen_after_s = 0, reopen_gap_s = 0.3;
+  double reopen_after_s = 0, reopen_gap_s = 0.3, reset_after_s = 0;
   std::uint64_t seed = 1, frames = 0;
   int garbage_every = 0, bad_crc_every = 0;
-  bool no_truth = false;
+  bool no_truth = false, ignore_settings = false, refuse_settings = false;
   app.add_option("--setup", setup_path, "setup file (YAML)")->required();
   app.add_option("--rate-hz", rate_hz, "frames per second")->capture_default_str()->check(CLI::Range(1.0, 20000.0));
   app.add_option("--trajectory", trajectory, "sweep: psi 0..150 deg and back while phi turns; static")
@@ -134,6 +169,12 @@ int main(int argc, char** argv) {
   app.add_option("--reopen-after-s", reopen_after_s, "test hook: close the pty after S s and open a new one");
   app.add_option("--garbage-every", garbage_every, "test hook: random garbage bytes before every Nth frame");
   app.add_option("--bad-crc-every", bad_crc_every, "test hook: corrupt the CRC of every Nth frame");
+  app.add_option("--reset-after-s", reset_after_s,
+                 "test hook: the board restarts after S s (sequence, clock and settings from scratch)");
+  auto* ignore = app.add_flag("--ignore-settings", ignore_settings,
+                              "test hook: answer SET_SETTINGS with INFO but keep the old settings");
+  app.add_flag("--refuse-settings", refuse_settings, "test hook: answer every SET_SETTINGS with ERROR BAD_SETTINGS")
+      ->excludes(ignore);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -189,16 +230,32 @@ int main(int argc, char** argv) {
   const double period_s = 1.0 / rate_hz;
   const std::int64_t period_ns = static_cast<std::int64_t>(1e9 / rate_hz);
   const std::int64_t start_ns = steady_ns();
+  std::int64_t board_start_ns = start_ns;  // the board's micros() counts from here (restarts on --reset-after-s)
   std::int64_t next_ns = start_ns, next_info_ns = start_ns;
-  bool reopened = reopen_after_s <= 0;
+  bool reopened = reopen_after_s <= 0, reset_done = reset_after_s <= 0;
   bool info_requested = true;
   std::vector<std::uint8_t> pending;  // bytes the pty did not take yet
   pending.reserve(1 << 16);
-  std::uint64_t seq = 0, dropped = 0;
+  std::uint64_t seq = 0, frames_sent = 0, dropped = 0, settings_commands = 0, settings_refused = 0;
+  const int m = setup.num_sensors();
+  std::vector<SimSensor> sensors(m);
+  auto reset_sensors = [&] {
+    for (int j = 0; j < m; ++j) {
+      sensors[j] = SimSensor{};
+      sensors[j].address = static_cast<std::uint8_t>(setup.sensors[j].i2c_address);
+    }
+  };
+  reset_sensors();
+  // The end of sensor j's conversion, before the frame closes: the sensors
+  // are read one after another, the last just before the close.
+  const std::int64_t read_step_us = std::min<std::int64_t>(25, static_cast<std::int64_t>(period_s * 1e6 / (2 * m)));
   ballchain_wire_data_t data{};
-  data.num_sensors = static_cast<std::uint8_t>(setup.num_sensors());
+  data.num_sensors = static_cast<std::uint8_t>(m);
   Eigen::VectorXd q(setup.num_channels());
   std::uint8_t payload[BALLCHAIN_WIRE_MAX_PAYLOAD], frame[BALLCHAIN_WIRE_MAX_FRAME], rx[256];
+  std::uint8_t cmd_buffer[16];
+  ballchain_wire_decoder_t cmd_decoder;
+  ballchain_wire_decoder_init(&cmd_decoder, cmd_buffer, sizeof cmd_buffer);
 
   auto queue = [&](const std::uint8_t* bytes, std::size_t n) {
     if (pending.size() + n > (1u << 20)) {  // 1 MB: the reader is gone or stalled for seconds
@@ -207,9 +264,82 @@ int main(int argc, char** argv) {
     }
     pending.insert(pending.end(), bytes, bytes + n);
   };
+  auto board_utime = [&](std::int64_t now_ns) { return static_cast<std::uint32_t>((now_ns - board_start_ns) / 1000); };
+  auto send_error = [&](std::uint8_t address, std::uint8_t code, std::uint8_t detail, std::int64_t now_ns) {
+    ballchain_wire_error_t e{};
+    e.seq = static_cast<std::uint32_t>(seq);
+    e.board_utime = board_utime(now_ns);
+    e.address = address;
+    e.code = code;
+    e.detail = detail;
+    const std::size_t len = ballchain_wire_pack_error(&e, payload, sizeof payload);
+    const std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_ERROR, payload, len, frame, sizeof frame);
+    queue(frame, size);
+  };
+  auto send_info = [&](std::int64_t now_ns) {
+    ballchain_wire_info_t info{};
+    info.fw_major = 0;
+    info.fw_minor = 2;
+    info.fw_patch = 0;
+    info.protocol_version = BALLCHAIN_WIRE_VERSION;
+    info.uart_baud = 1000000;
+    info.i2c_khz = 400;
+    info.board_utime = board_utime(now_ns);
+    info.num_sensors = data.num_sensors;
+    int longest_us = 0;
+    for (int j = 0; j < m; ++j) {
+      ballchain_wire_info_sensor_t& s = info.sensors[j];
+      const SimSensor& x = sensors[j];
+      s.address = x.address;
+      s.status = BALLCHAIN_SENSOR_OK;
+      s.gain_sel = x.gain_sel;
+      s.hallconf = x.hallconf;
+      s.res_x = x.res[0];
+      s.res_y = x.res[1];
+      s.res_z = x.res[2];
+      s.osr = x.osr;
+      s.dig_filt = x.dig_filt;
+      s.period_us = static_cast<std::uint16_t>(std::min(65535, x.period_us()));
+      longest_us = std::max(longest_us, x.period_us());
+    }
+    info.conversion_us = static_cast<std::uint16_t>(std::min(65535, longest_us));
+    const std::size_t len = ballchain_wire_pack_info(&info, payload, sizeof payload);
+    const std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_INFO, payload, len, frame, sizeof frame);
+    queue(frame, size);
+  };
+  // CMD_SET_SETTINGS: validated like the firmware; refused -> ERROR
+  // BAD_SETTINGS (detail 1: an address no sensor has), accepted -> INFO.
+  auto on_set_settings = [&](const std::uint8_t* p, std::size_t len, std::int64_t now_ns) {
+    ++settings_commands;
+    ballchain_wire_settings_t c{};
+    bool known = false;
+    const bool parsed = ballchain_wire_unpack_settings(p, len, &c) != 0;
+    for (const SimSensor& x : sensors) known = known || c.address == 0 || x.address == c.address;
+    if (!parsed || refuse_settings || !ballchain_wire_settings_allowed(&c) || !known) {
+      ++settings_refused;
+      std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s refused\n", describe(c).c_str());
+      send_error(c.address, BALLCHAIN_ERROR_BAD_SETTINGS, known ? 0 : 1, now_ns);
+      return;
+    }
+    if (!ignore_settings) {
+      for (SimSensor& x : sensors) {
+        if (c.address != 0 && x.address != c.address) continue;
+        x.gain_sel = c.gain_sel;
+        x.hallconf = c.hallconf;
+        x.res[0] = c.res_x;
+        x.res[1] = c.res_y;
+        x.res[2] = c.res_z;
+        x.osr = c.osr;
+        x.dig_filt = c.dig_filt;
+      }
+    }
+    std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s %s\n", describe(c).c_str(),
+                 ignore_settings ? "ignored (--ignore-settings)" : "applied");
+    send_info(now_ns);  // the answer: one INFO per accepted command
+  };
 
   while (!g_stop.load()) {
-    if (frames > 0 && seq >= frames) break;
+    if (frames > 0 && frames_sent >= frames) break;
     const std::int64_t now_ns = steady_ns();
     const double t_s = (now_ns - start_ns) * 1e-9;
     if (duration_s > 0 && t_s >= duration_s) break;
@@ -232,19 +362,31 @@ int main(int argc, char** argv) {
       info_requested = true;
       continue;
     }
-    // Host commands (QUERY_INFO, RESET_SENSORS).
+    if (!reset_done && t_s >= reset_after_s) {  // the board restarts (watchdog, brown-out)
+      reset_done = true;
+      seq = 0;
+      board_start_ns = now_ns;
+      reset_sensors();
+      info_requested = true;
+      std::fprintf(stderr, "ballchain_sim: board reset (sequence, clock and settings restart)\n");
+    }
+    // Host commands (QUERY_INFO, RESET_SENSORS, SET_SETTINGS).
     for (;;) {
       const ssize_t n = ::read(pty.master, rx, sizeof rx);
       if (n <= 0) break;
       for (ssize_t i = 0; i < n; ++i) {
-        static std::uint8_t cmd_buffer[8];
-        static ballchain_wire_decoder_t cmd_decoder;
-        static bool init = false;
-        if (!init) {
-          ballchain_wire_decoder_init(&cmd_decoder, cmd_buffer, sizeof cmd_buffer);
-          init = true;
+        if (ballchain_wire_decoder_push(&cmd_decoder, rx[i]) != BALLCHAIN_WIRE_OK) continue;
+        switch (cmd_decoder.type) {
+          case BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO:
+          case BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS:
+            info_requested = true;
+            break;
+          case BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS:
+            on_set_settings(cmd_decoder.buffer, cmd_decoder.length, now_ns);
+            break;
+          default:
+            break;
         }
-        if (ballchain_wire_decoder_push(&cmd_decoder, rx[i]) == BALLCHAIN_WIRE_OK) info_requested = true;
       }
     }
     if (now_ns >= next_ns) {
@@ -259,20 +401,27 @@ int main(int argc, char** argv) {
       }
       model.evaluate(gamma, q);
       data.seq = static_cast<std::uint32_t>(seq);
-      data.board_utime = static_cast<std::uint32_t>((now_ns - start_ns) / 1000);
-      for (int j = 0; j < setup.num_sensors(); ++j) {
+      data.board_utime = board_utime(now_ns);
+      for (int j = 0; j < m; ++j) {
         ballchain_wire_sample_t& s = data.sensors[j];
-        s.address = static_cast<std::uint8_t>(setup.sensors[j].i2c_address);
-        s.status = BALLCHAIN_SENSOR_OK;
+        const SimSensor& x = sensors[j];
+        s.address = x.address;
         s.mlx_status = 0x22;
-        s.gain_sel = kGainSel;
-        s.hallconf = kHallconf;
-        s.res_x = s.res_y = s.res_z = 0;
+        s.gain_sel = x.gain_sel;
+        s.hallconf = x.hallconf;
+        s.res_x = x.res[0];
+        s.res_y = x.res[1];
+        s.res_z = x.res[2];
+        s.osr = x.osr;
+        s.dig_filt = x.dig_filt;
+        s.sample_utime = data.board_utime - static_cast<std::uint32_t>(read_step_us * (m - j));
+        bool saturated = false;
         std::uint16_t* raw[3] = {&s.raw_x, &s.raw_y, &s.raw_z};
         for (int a = 0; a < 3; ++a) {
           const double field_T = q[3 * j + a] + setup.sensors[j].offset_T[a] + noise(rng);
-          *raw[a] = to_counts(field_T, a);
+          *raw[a] = to_counts(field_T, a, x, &saturated);
         }
+        s.status = saturated ? BALLCHAIN_SENSOR_SATURATED : BALLCHAIN_SENSOR_OK;
       }
       const std::size_t len = ballchain_wire_pack_data(&data, payload, sizeof payload);
       std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_DATA, payload, len, frame, sizeof frame);
@@ -292,31 +441,12 @@ int main(int argc, char** argv) {
         lcm->publish(channels.truth, &truth);
       }
       ++seq;
+      ++frames_sent;
       next_ns += period_ns;
       if (now_ns - next_ns > 100 * period_ns + 100000000) next_ns = now_ns;  // far behind: skip ahead
     }
     if (info_requested || now_ns >= next_info_ns) {
-      ballchain_wire_info_t info{};
-      info.fw_major = 0;
-      info.fw_minor = 1;
-      info.fw_patch = 0;
-      info.protocol_version = BALLCHAIN_WIRE_VERSION;
-      info.uart_baud = 1000000;
-      info.i2c_khz = 400;
-      info.conversion_us = static_cast<std::uint16_t>(std::min(65535.0, period_s * 1e6));
-      info.board_utime = static_cast<std::uint32_t>((now_ns - start_ns) / 1000);
-      info.num_sensors = data.num_sensors;
-      for (int j = 0; j < setup.num_sensors(); ++j) {
-        ballchain_wire_info_sensor_t& s = info.sensors[j];
-        s.address = static_cast<std::uint8_t>(setup.sensors[j].i2c_address);
-        s.gain_sel = kGainSel;
-        s.hallconf = kHallconf;
-        s.osr = 0;
-        s.dig_filt = 2;
-      }
-      const std::size_t len = ballchain_wire_pack_info(&info, payload, sizeof payload);
-      const std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_INFO, payload, len, frame, sizeof frame);
-      queue(frame, size);
+      send_info(now_ns);
       info_requested = false;
       next_info_ns = now_ns + 1000000000;
     }
@@ -334,8 +464,12 @@ int main(int argc, char** argv) {
       ppoll(&pfd, 1, &ts, nullptr);
     }
   }
+  if (settings_commands > 0) {
+    std::fprintf(stderr, "ballchain_sim: %llu SET_SETTINGS commands (%llu refused)\n",
+                 static_cast<unsigned long long>(settings_commands), static_cast<unsigned long long>(settings_refused));
+  }
   std::fprintf(stderr, "ballchain_sim: stopped after %llu frames (%llu dropped: the reader did not keep up)\n",
-               static_cast<unsigned long long>(seq), static_cast<unsigned long long>(dropped));
+               static_cast<unsigned long long>(frames_sent), static_cast<unsigned long long>(dropped));
   pty.close_pty();
   if (!link.empty()) ::unlink(link.c_str());
   return 0;

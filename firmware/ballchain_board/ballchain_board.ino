@@ -79,8 +79,9 @@ struct Sensor {
   uint32_t not_ready_since_us = 0;  // first "not ready" answer for this conversion
   uint32_t not_ready_stop_us = 0;   // its latest one's RM STOP: the conversion ended after it
   bool not_ready = false;
-  uint16_t nominal_period_us = 0;  // measurement_time_us() of the settings in force
-  uint16_t period_us = 0;     // nominal, lengthened by "not ready" answers
+  // 32 bits: the slowest settings take 200 ms (OSR 3, DIG_FILT 7).
+  uint32_t nominal_period_us = 0;  // measurement_time_us() of the settings in force
+  uint32_t period_us = 0;     // nominal, lengthened by "not ready" answers
   uint32_t retry_ms = 0;
   bool aligned = false;       // kArming: due_us is the SB time in step with the others
   mlx90393::Settings settings;  // requested (defaults documented in mlx90393.h)
@@ -211,8 +212,10 @@ void send_info() {
     o.res_z = s.res_z;
     o.osr = s.osr;
     o.dig_filt = s.dig_filt;
-    o.period_us = st.period_us;
-    if (st.period_us > info.conversion_us) info.conversion_us = st.period_us;
+    // The wire fields are 16 bits: longer periods are sent as 65535.
+    const uint16_t period = st.period_us > 0xFFFFu ? 0xFFFFu : static_cast<uint16_t>(st.period_us);
+    o.period_us = period;
+    if (period > info.conversion_us) info.conversion_us = period;
   }
   uint8_t* payload = tx_payload();
   send_payload(BALLCHAIN_WIRE_TYPE_INFO, ballchain_wire_pack_info(&info, payload, kTxPayloadCapacity));
@@ -270,7 +273,7 @@ void start_burst(uint8_t i) {
 void arm(uint8_t i) {
   Sensor& st = sensors[i];
   st.nominal_period_us =
-      static_cast<uint16_t>(mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ));
+      mlx90393::measurement_time_us(devices[i].settings(), mlx90393::kAxisXYZ);
   st.period_us = st.nominal_period_us;
   st.phase = Phase::kArming;
   st.aligned = false;
@@ -282,7 +285,7 @@ void arm(uint8_t i) {
 // samples then come one RM apart): the first such time still ahead. False
 // when no sensor runs at that period.
 bool aligned_sb_time(uint8_t i, uint32_t now, uint32_t* sb_us) {
-  const uint16_t period = sensors[i].nominal_period_us;
+  const uint32_t period = sensors[i].nominal_period_us;
   for (uint8_t j = 0; j < kNumSensors; ++j) {
     const Sensor& o = sensors[j];
     if (j == i || (o.phase != Phase::kStarting && o.phase != Phase::kLive) || o.nominal_period_us != period) continue;
@@ -438,8 +441,8 @@ void service_sensor(uint8_t i) {
   }
 }
 
-uint16_t longest_live_period() {
-  uint16_t p = 0;
+uint32_t longest_live_period() {
+  uint32_t p = 0;
   for (uint8_t i = 0; i < kNumSensors; ++i)
     if (sensors[i].phase == Phase::kLive && sensors[i].period_us > p) p = sensors[i].period_us;
   return p;
@@ -451,7 +454,7 @@ uint16_t longest_live_period() {
 // while no sensor is live, every kIdleFramePeriod_ms.
 void maybe_send_frame() {
   const uint32_t now = micros();
-  const uint16_t period = longest_live_period();
+  const uint32_t period = longest_live_period();
   bool complete = frame_open;
   for (uint8_t i = 0; i < kNumSensors; ++i)
     if (sensors[i].phase == Phase::kLive && !filled[i]) complete = false;
@@ -555,7 +558,7 @@ void setup() {
   delay(5);  // MLX90393 power-up
   for (uint8_t i = 0; i < kNumSensors; ++i) {
     sensors[i].nominal_period_us =
-        static_cast<uint16_t>(mlx90393::measurement_time_us(sensors[i].settings, mlx90393::kAxisXYZ));
+        mlx90393::measurement_time_us(sensors[i].settings, mlx90393::kAxisXYZ);
     sensors[i].period_us = sensors[i].nominal_period_us;
   }
   reset_all();

@@ -7,6 +7,8 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <array>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -26,6 +28,34 @@ struct ChainSpec {
   double length_m() const { return num_balls * ball_diameter_m; }
 };
 
+/// MLX90393 measurement settings of one sensor (registers 0x00 and 0x02), as
+/// the board is asked to use them (CMD_SET_SETTINGS, docs/protocol.md). The
+/// defaults are the firmware's.
+struct SensorSettings {
+  int gain_sel = 7;                ///< GAIN_SEL 0..7 (7: 0.150 uT/LSB x, y at RES 0)
+  int hallconf = 0xC;              ///< HALLCONF: fixed at 0xC (the only one with a datasheet sensitivity table)
+  std::array<int, 3> res{0, 0, 0};  ///< RES_X, RES_Y, RES_Z 0..3 (each step doubles the LSB and the range)
+  int osr = 0;                     ///< OSR 0..3 (ADC oversampling, 2^OSR)
+  int dig_filt = 2;                ///< DIG_FILT 0..7 (digital filter, 2 + 2^DIG_FILT)
+  /// Time of the firmware's conversion sequence at these settings, us: the
+  /// datasheet's 220 + 360 + 3 (67 + 64 2^OSR (2 + 2^DIG_FILT)) + 100 (2033 at
+  /// OSR 0, DIG_FILT 2).
+  int period_us() const;
+  bool operator==(const SensorSettings& o) const {
+    return gain_sel == o.gain_sel && hallconf == o.hallconf && res == o.res && osr == o.osr && dig_filt == o.dig_filt;
+  }
+  bool operator!=(const SensorSettings& o) const { return !(*this == o); }
+};
+
+/// Empty when the MLX90393 accepts `s` and the host converts its counts:
+/// every field in range, HALLCONF 0xC, and (OSR, DIG_FILT) not one of the
+/// pairs the datasheet forbids at HALLCONF 0xC: (0, 0), (0, 1), (1, 0).
+/// Otherwise what is wrong, e.g. "OSR 0 with DIG_FILT 1 is not allowed ...".
+/// The same rule as ballchain_wire_settings_allowed() (the core does not
+/// link the wire library; a test checks they agree).
+std::string sensor_settings_problem(const SensorSettings& s);
+inline bool sensor_settings_allowed(const SensorSettings& s) { return sensor_settings_problem(s).empty(); }
+
 struct SensorSpec {
   std::string name;
   int i2c_address = 0;
@@ -37,6 +67,10 @@ struct SensorSpec {
   Eigen::Vector3d offset_T = Eigen::Vector3d::Zero();
   /// Per-axis measurement range: |field| >= range_T counts as saturated.
   double range_T = 0.05;
+  /// Settings the server asks the board for (the setup's top-level
+  /// `settings:` with this sensor's `settings:` over it); empty when the
+  /// setup names none: the firmware's defaults, and nothing is sent.
+  std::optional<SensorSettings> settings;
 };
 
 /// One row of the paper's Algorithm 1 table: a centre gamma_k and its

@@ -23,6 +23,32 @@ double sphere_moment_Am2(double remanence_T, double diameter_m) {
   return remanence_T * volume_m3 / kMu0;
 }
 
+int SensorSettings::period_us() const {
+  return 220 + 360 + 3 * (67 + 64 * (1 << osr) * (2 + (1 << dig_filt))) + 100;
+}
+
+std::string sensor_settings_problem(const SensorSettings& s) {
+  auto range = [](const char* name, int v, int hi) {
+    return std::string(name) + " must be 0.." + std::to_string(hi) + ", got " + std::to_string(v);
+  };
+  if (s.gain_sel < 0 || s.gain_sel > 7) return range("GAIN_SEL", s.gain_sel, 7);
+  if (s.hallconf != 0xC) return "HALLCONF must be 0xC (the only one with a datasheet sensitivity table)";
+  const char* const res_name[3] = {"RES_X", "RES_Y", "RES_Z"};
+  for (int a = 0; a < 3; ++a) {
+    if (s.res[a] < 0 || s.res[a] > 3) return range(res_name[a], s.res[a], 3);
+  }
+  if (s.osr < 0 || s.osr > 3) return range("OSR", s.osr, 3);
+  if (s.dig_filt < 0 || s.dig_filt > 7) return range("DIG_FILT", s.dig_filt, 7);
+  // MLX90393 datasheet: at HALLCONF 0xC, OSR 0 needs DIG_FILT >= 2 and OSR 1
+  // needs DIG_FILT >= 1.
+  if ((s.osr == 0 && s.dig_filt < 2) || (s.osr == 1 && s.dig_filt < 1)) {
+    return "OSR " + std::to_string(s.osr) + " with DIG_FILT " + std::to_string(s.dig_filt) +
+           " is not allowed at HALLCONF 0xC (MLX90393 datasheet: OSR 0 needs DIG_FILT >= 2, OSR 1 needs "
+           "DIG_FILT >= 1)";
+  }
+  return "";
+}
+
 namespace {
 
 // Reads YAML nodes with the dotted path of each field, so every error names
@@ -165,8 +191,48 @@ ChainSpec read_chain(const Reader& in, const YAML::Node& node) {
   return chain;
 }
 
-SensorSpec read_sensor(const Reader& in, const YAML::Node& node, const std::string& field) {
-  in.expect_map(node, field, {"name", "i2c_address", "position_m", "rotation", "offset_T", "range_T"});
+// A `settings:` map (top level or per sensor) applied over `base`: only the
+// keys it names change. HALLCONF is not a key: it is fixed at 0xC.
+SensorSettings read_settings(const Reader& in, const YAML::Node& node, const std::string& field,
+                             SensorSettings base) {
+  if (node.IsMap() && node["hallconf"]) {
+    in.fail(field + ".hallconf", "HALLCONF is fixed at 0xC (the only one with a datasheet sensitivity table); "
+                                 "remove the key");
+  }
+  in.expect_map(node, field, {"gain_sel", "res", "osr", "dig_filt"});
+  auto bounded = [&](const char* key, int hi) {
+    const std::string f = field + "." + key;
+    const int v = in.integer(node[key], f);
+    if (v < 0 || v > hi) in.fail(f, "must be 0.." + std::to_string(hi) + ", got " + std::to_string(v));
+    return v;
+  };
+  if (node["gain_sel"]) base.gain_sel = bounded("gain_sel", 7);
+  if (node["osr"]) base.osr = bounded("osr", 3);
+  if (node["dig_filt"]) base.dig_filt = bounded("dig_filt", 7);
+  if (node["res"]) {
+    const YAML::Node res = node["res"];
+    const std::string f = field + ".res";
+    if (res.IsSequence()) {
+      if (res.size() != 3) in.fail(f, "expected one integer or 3 ([x, y, z]), got " + std::to_string(res.size()));
+      for (std::size_t a = 0; a < 3; ++a) {
+        const std::string fa = f + "[" + std::to_string(a) + "]";
+        const int v = in.integer(res[a], fa);
+        if (v < 0 || v > 3) in.fail(fa, "must be 0..3, got " + std::to_string(v));
+        base.res[a] = v;
+      }
+    } else {
+      if (!res.IsScalar()) in.fail(f, "expected an integer 0..3 or [x, y, z]");
+      const int v = in.integer(res, f);
+      if (v < 0 || v > 3) in.fail(f, "must be 0..3, got " + std::to_string(v));
+      base.res = {v, v, v};
+    }
+  }
+  return base;
+}
+
+SensorSpec read_sensor(const Reader& in, const YAML::Node& node, const std::string& field,
+                       const std::optional<SensorSettings>& common) {
+  in.expect_map(node, field, {"name", "i2c_address", "position_m", "rotation", "offset_T", "range_T", "settings"});
   SensorSpec s;
   s.name = in.text(in.required(node, field, "name"), field + ".name");
   s.i2c_address = in.integer(in.required(node, field, "i2c_address"), field + ".i2c_address");
@@ -174,6 +240,14 @@ SensorSpec read_sensor(const Reader& in, const YAML::Node& node, const std::stri
   s.world_R_sensor = in.rotation(in.required(node, field, "rotation"), field + ".rotation");
   if (node["offset_T"]) s.offset_T = in.vector3(node["offset_T"], field + ".offset_T");
   if (node["range_T"]) s.range_T = in.number(node["range_T"], field + ".range_T");
+  s.settings = common;
+  if (node["settings"]) {
+    s.settings = read_settings(in, node["settings"], field + ".settings", common.value_or(SensorSettings{}));
+  }
+  if (s.settings) {
+    const std::string problem = sensor_settings_problem(*s.settings);
+    if (!problem.empty()) in.fail(node["settings"] ? field + ".settings" : "settings", problem);
+  }
   return s;
 }
 
@@ -224,6 +298,10 @@ void validate_setup(const Setup& setup, const std::string& source) {
     if (!s.world_p_sensor_m.allFinite()) in.fail(field + ".position_m", "not finite");
     if (!s.offset_T.allFinite()) in.fail(field + ".offset_T", "not finite");
     if (!(s.range_T > 0.0)) in.fail(field + ".range_T", "must be positive");
+    if (s.settings) {
+      const std::string problem = sensor_settings_problem(*s.settings);
+      if (!problem.empty()) in.fail(field + ".settings", problem);
+    }
   }
   // The dipole model is singular at a ball centre and meaningless inside a
   // ball: no sensor may be within a ball for any shape of the workspace.
@@ -288,7 +366,7 @@ Setup parse_setup(const std::string& yaml_text, const std::string& source) {
     throw SetupError(source + ": line " + std::to_string(e.mark.line + 1) + ": not valid YAML: " + e.msg);
   }
   if (!root || root.IsNull()) throw SetupError(source + ": file is empty");
-  in.expect_map(root, "", {"name", "chain", "world_T_base", "sensors", "estimator", "region_gains"});
+  in.expect_map(root, "", {"name", "chain", "world_T_base", "sensors", "settings", "estimator", "region_gains"});
   Setup setup;
   setup.name = root["name"] ? in.text(root["name"], "name") : std::string();
   setup.chain = read_chain(in, in.required(root, "", "chain"));
@@ -301,8 +379,10 @@ Setup parse_setup(const std::string& yaml_text, const std::string& source) {
 
   const YAML::Node sensors = in.required(root, "", "sensors");
   if (!sensors.IsSequence()) in.fail("sensors", "expected a list of sensors");
+  std::optional<SensorSettings> common;
+  if (root["settings"]) common = read_settings(in, root["settings"], "settings", SensorSettings{});
   for (std::size_t j = 0; j < sensors.size(); ++j) {
-    setup.sensors.push_back(read_sensor(in, sensors[j], "sensors[" + std::to_string(j) + "]"));
+    setup.sensors.push_back(read_sensor(in, sensors[j], "sensors[" + std::to_string(j) + "]", common));
   }
   if (root["estimator"]) setup.estimator = read_estimator(in, root["estimator"]);
   if (root["region_gains"]) {
@@ -372,6 +452,16 @@ std::string setup_to_yaml(const Setup& setup) {
     out << YAML::Key << "offset_T" << YAML::Value;
     emit_vector(out, s.offset_T);
     out << YAML::Key << "range_T" << YAML::Value << s.range_T;
+    if (s.settings) {
+      const SensorSettings& c = *s.settings;
+      out << YAML::Key << "settings" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      out << YAML::Key << "gain_sel" << YAML::Value << c.gain_sel;
+      out << YAML::Key << "res" << YAML::Value << YAML::Flow << YAML::BeginSeq << c.res[0] << c.res[1] << c.res[2]
+          << YAML::EndSeq;
+      out << YAML::Key << "osr" << YAML::Value << c.osr;
+      out << YAML::Key << "dig_filt" << YAML::Value << c.dig_filt;
+      out << YAML::EndMap;
+    }
     out << YAML::EndMap;
   }
   out << YAML::EndSeq;

@@ -11,7 +11,26 @@ void FrameStream::restart() {
   ballchain_wire_decoder_init(&decoder_, buffer_.data(), buffer_.size());
   decoder_discarded_ = 0;
   have_seq_ = false;
+  have_info_ = false;
   header_index_ = 0;
+}
+
+bool FrameStream::info_settings(std::uint8_t address, ballchain_wire_settings_t* settings) const {
+  if (!have_info_) return false;
+  for (int j = 0; j < info_.num_sensors; ++j) {
+    const ballchain_wire_info_sensor_t& s = info_.sensors[j];
+    if (s.address != address) continue;
+    settings->address = s.address;
+    settings->gain_sel = s.gain_sel;
+    settings->hallconf = s.hallconf;
+    settings->res_x = s.res_x;
+    settings->res_y = s.res_y;
+    settings->res_z = s.res_z;
+    settings->osr = s.osr;
+    settings->dig_filt = s.dig_filt;
+    return true;
+  }
+  return false;
 }
 
 StreamEvent FrameStream::push(std::uint8_t byte, std::int64_t host_utime, std::int64_t arrival_ns) {
@@ -58,6 +77,7 @@ StreamEvent FrameStream::on_frame() {
   switch (decoder_.type) {
     case BALLCHAIN_WIRE_TYPE_INFO:
       if (!ballchain_wire_unpack_info(decoder_.buffer, decoder_.length, &info_)) break;
+      have_info_ = true;
       ++stats_.info_frames;
       return StreamEvent::kInfo;
     case BALLCHAIN_WIRE_TYPE_ERROR:
@@ -105,7 +125,15 @@ void FrameStream::convert(const ballchain_wire_data_t& frame, std::int64_t host_
   for (int j = 0; j < frame.num_sensors; ++j) {
     const ballchain_wire_sample_t& s = frame.sensors[j];
     data_.address[j] = s.address;
+    data_.osr[j] = s.osr;
+    data_.dig_filt[j] = s.dig_filt;
     std::int8_t status = static_cast<std::int8_t>(s.status);
+    // The sample's end of conversion, on the unwrapped clock: it lies a
+    // little before the frame's close (a signed 32-bit difference).
+    const bool converted = status == BALLCHAIN_SENSOR_OK || status == BALLCHAIN_SENSOR_SATURATED;
+    data_.sample_utime[j] =
+        converted ? board_utime_unwrapped_ - static_cast<std::int32_t>(frame.board_utime - s.sample_utime)
+                  : board_utime_unwrapped_;
     const std::uint16_t raw[3] = {s.raw_x, s.raw_y, s.raw_z};
     const std::uint8_t res[3] = {s.res_x, s.res_y, s.res_z};
     for (int axis = 0; axis < 3; ++axis) {
@@ -116,9 +144,20 @@ void FrameStream::convert(const ballchain_wire_data_t& frame, std::int64_t host_
       }
       data_.field_T[j][axis] = field_T;
     }
+    // A word at the limit of its range is not a reading, whatever the board
+    // said (another firmware may not check).
+    if (status == 0) {
+      for (int axis = 0; axis < 3; ++axis) {
+        if (ballchain_wire_raw_saturated(raw[axis], res[axis])) status = kSensorSaturated;
+      }
+    }
     if (status != 0) {
       data_.field_T[j] = {kNaN, kNaN, kNaN};
-      ++stats_.sensor_errors;
+      if (status == kSensorSaturated) {
+        ++stats_.samples_saturated;
+      } else {
+        ++stats_.sensor_errors;
+      }
     }
     data_.sensor_status[j] = status;
   }

@@ -40,9 +40,11 @@ raw_field_t to_message(const io::RawField& field) {
   msg.num_sensors = static_cast<std::int8_t>(field.num_sensors);
   msg.field_T.assign(field.num_sensors, std::vector<double>(3, 0.0));
   msg.sensor_status.resize(field.num_sensors);
+  msg.sample_utime.resize(field.num_sensors);
   for (int j = 0; j < field.num_sensors; ++j) {
     for (int a = 0; a < 3; ++a) msg.field_T[j][a] = field.field_T[j][a];
     msg.sensor_status[j] = field.sensor_status[j];
+    msg.sample_utime[j] = field.sample_utime[j];
   }
   return msg;
 }

@@ -2,8 +2,11 @@
 // FrameStream on arbitrary bytes. Invariants checked on every input:
 // no crash or sanitizer report; a reported frame fits the buffer; counters
 // add up (every byte is part of a good frame, discarded or still pending);
-// converted fields are finite exactly when the sensor status is 0; a
-// decoded DATA frame re-encodes to a frame that decodes to the same payload.
+// converted fields are finite exactly when the sensor status is 0 (saturated
+// samples are not); sample times lie near their frame's close; a decoded
+// DATA frame re-encodes to a frame that decodes to the same payload, a
+// SET_SETTINGS command re-packs to its bytes. Seeds: the protocol 2 golden
+// frames of test/data/wire (run_fuzz.cmake).
 //   fuzz_wire_decoder -runs=10000000 corpus/      (docs/reliability.md)
 #include <cmath>
 #include <cstdint>
@@ -72,6 +75,16 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         CHECK(info.num_sensors <= BALLCHAIN_WIRE_MAX_SENSORS);
       }
       if (dec.type == BALLCHAIN_WIRE_TYPE_ERROR) (void)ballchain_wire_unpack_error(dec.buffer, dec.length, &err);
+      ballchain_wire_settings_t set;
+      if (dec.type == BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS &&
+          ballchain_wire_unpack_settings(dec.buffer, dec.length, &set)) {
+        // Re-packing gives the same bytes, less the bits no field holds.
+        std::uint8_t out[BALLCHAIN_WIRE_SETTINGS_SIZE];
+        CHECK(ballchain_wire_pack_settings(&set, out, sizeof out) == BALLCHAIN_WIRE_SETTINGS_SIZE);
+        CHECK(out[0] == dec.buffer[0] && out[1] == (dec.buffer[1] & 0x7F) && out[2] == (dec.buffer[2] & 0x3F) &&
+              out[3] == dec.buffer[3] && out[4] == dec.buffer[4] && out[5] == 0);
+        (void)ballchain_wire_settings_allowed(&set);
+      }
     }
   }
   for (std::size_t i = capacity; i < sizeof buffer; ++i) CHECK(buffer[i] == 0xA5);
@@ -91,6 +104,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       const ballchain::io::RawField& f = stream->data();
       CHECK(f.num_sensors >= 0 && f.num_sensors <= ballchain::io::kMaxSensors);
       for (int j = 0; j < f.num_sensors; ++j) {
+        // A sample's end of conversion is within 2^31 us of its frame's close.
+        CHECK(f.sample_utime[j] - f.board_utime <= 0x7FFFFFFFll && f.board_utime - f.sample_utime[j] <= 0x80000000ll);
         for (int a = 0; a < 3; ++a) {
           CHECK(std::isfinite(f.field_T[j][a]) == (f.sensor_status[j] == 0));
           if (f.sensor_status[j] == 0) CHECK(std::fabs(f.field_T[j][a]) < 0.1);  // < 100 mT at any setting

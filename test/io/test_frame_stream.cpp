@@ -1,5 +1,6 @@
 // FrameStream: golden frames decoded to the fields docs/protocol.md states,
-// statistics for garbage, bad CRCs, sequence gaps, wraps and board resets.
+// saturated samples refused, statistics for garbage, bad CRCs, sequence gaps,
+// wraps and board resets; BoardClock's mapping.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -9,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "ballchain/io/board_clock.hpp"
 #include "ballchain/io/frame_stream.hpp"
 
 namespace {
@@ -47,6 +49,9 @@ Bytes data_frame(std::uint32_t seq, std::uint32_t board_utime, std::int16_t x_co
     d.sensors[j].gain_sel = 7;
     d.sensors[j].hallconf = 0xC;
     d.sensors[j].raw_x = static_cast<std::uint16_t>(x_counts);
+    d.sensors[j].osr = 0;
+    d.sensors[j].dig_filt = 2;
+    d.sensors[j].sample_utime = board_utime - 100u * static_cast<std::uint32_t>(4 - j);
   }
   std::uint8_t payload[BALLCHAIN_WIRE_MAX_PAYLOAD], frame[BALLCHAIN_WIRE_MAX_FRAME];
   const std::size_t len = ballchain_wire_pack_data(&d, payload, sizeof payload);
@@ -65,33 +70,64 @@ TEST(FrameStream, GoldenDataFrameGivesTheFieldsOfProtocolMd) {
   EXPECT_EQ(f.host_utime, 1000);
   EXPECT_EQ(f.arrival_ns, 2000);
   ASSERT_EQ(f.num_sensors, 4);
-  // 0x0C, GAIN_SEL 7, RES 0: 0.150 uT (x, y) and 0.242 uT (z) per count.
+  // 0x0C, GAIN_SEL 7, RES 0: 0.150 uT (x, y) and 0.242 uT (z) per count;
+  // its conversion ended 789 us before the frame closed.
   EXPECT_EQ(f.address[0], 0x0C);
   EXPECT_EQ(f.sensor_status[0], 0);
   EXPECT_NEAR(f.field_T[0][0], 100 * 0.150e-6, 1e-12);
   EXPECT_NEAR(f.field_T[0][1], -200 * 0.150e-6, 1e-12);
   EXPECT_NEAR(f.field_T[0][2], 1000 * 0.242e-6, 1e-12);
-  // 0x0D: the extremes of two's complement.
-  EXPECT_NEAR(f.field_T[1][0], -32768 * 0.150e-6, 1e-12);
-  EXPECT_NEAR(f.field_T[1][1], 32767 * 0.150e-6, 1e-12);
-  // 0x0E missing: status 1, no numbers.
-  EXPECT_EQ(f.sensor_status[2], 1);
+  EXPECT_EQ(f.sample_utime[0], 123456000);
+  EXPECT_EQ(f.osr[0], 0);
+  EXPECT_EQ(f.dig_filt[0], 2);
+  // 0x0D saturated (status 6): no numbers, but its conversion time.
+  EXPECT_EQ(f.sensor_status[1], 6);
+  EXPECT_TRUE(std::isnan(f.field_T[1][0]) && std::isnan(f.field_T[1][1]) && std::isnan(f.field_T[1][2]));
+  EXPECT_EQ(f.sample_utime[1], 123456250);
+  // 0x0E no sample (status 7): no numbers; its time is the frame's.
+  EXPECT_EQ(f.sensor_status[2], 7);
   EXPECT_TRUE(std::isnan(f.field_T[2][0]) && std::isnan(f.field_T[2][1]) && std::isnan(f.field_T[2][2]));
+  EXPECT_EQ(f.sample_utime[2], 123456789);
   // 0x0F at RES 2/2/3: offsets 32768/32768/16384, sensitivity x4/x4/x8.
   EXPECT_NEAR(f.field_T[3][0], 1 * 0.600e-6, 1e-12);
   EXPECT_NEAR(f.field_T[3][1], -1 * 0.600e-6, 1e-12);
   EXPECT_NEAR(f.field_T[3][2], 2 * 1.936e-6, 1e-12);
+  EXPECT_EQ(f.sample_utime[3], 123456700);
+  EXPECT_EQ(f.osr[3], 1);
+  EXPECT_EQ(f.dig_filt[3], 1);
   EXPECT_EQ(s.stats().frames_ok, 1u);
   EXPECT_EQ(s.stats().sensor_errors, 1u);
+  EXPECT_EQ(s.stats().samples_saturated, 1u);
   EXPECT_EQ(s.stats().bytes_discarded, 0u);
 }
 
 TEST(FrameStream, GoldenInfoAndErrorFramesAreTyped) {
   FrameStream s;
+  EXPECT_FALSE(s.have_info());
+  ballchain_wire_settings_t set{};
+  EXPECT_FALSE(s.info_settings(0x0C, &set));
   auto events = feed(s, read_hex("info_4"));
   ASSERT_EQ(events.size(), 1u);
   EXPECT_EQ(events[0], StreamEvent::kInfo);
+  EXPECT_TRUE(s.have_info());
   EXPECT_EQ(s.info().num_sensors, 4);
+  EXPECT_EQ(s.info().conversion_us, 2417);
+  EXPECT_EQ(s.info().sensors[3].period_us, 2417);
+  // The settings in force, per sensor, as docs/protocol.md's example says.
+  ASSERT_TRUE(s.info_settings(0x0F, &set));
+  EXPECT_EQ(set.address, 0x0F);
+  EXPECT_EQ(set.gain_sel, 5);
+  EXPECT_EQ(set.hallconf, 0x0C);
+  EXPECT_EQ(set.res_x, 1);
+  EXPECT_EQ(set.res_y, 1);
+  EXPECT_EQ(set.res_z, 2);
+  EXPECT_EQ(set.osr, 1);
+  EXPECT_EQ(set.dig_filt, 1);
+  ASSERT_TRUE(s.info_settings(0x0C, &set));
+  EXPECT_EQ(set.gain_sel, 7);
+  EXPECT_EQ(set.osr, 0);
+  EXPECT_EQ(set.dig_filt, 2);
+  EXPECT_FALSE(s.info_settings(0x10, &set));
   events = feed(s, read_hex("error_nack"));
   ASSERT_EQ(events.size(), 1u);
   EXPECT_EQ(events[0], StreamEvent::kError);
@@ -100,6 +136,79 @@ TEST(FrameStream, GoldenInfoAndErrorFramesAreTyped) {
   EXPECT_EQ(s.error().seq, 42u);
   EXPECT_EQ(s.stats().info_frames, 1u);
   EXPECT_EQ(s.stats().error_frames, 1u);
+  s.restart();  // a new connection: the old INFO no longer holds
+  EXPECT_FALSE(s.have_info());
+  EXPECT_FALSE(s.info_settings(0x0F, &set));
+}
+
+// A one-sensor frame from the shared encoder with the words and RES given.
+Bytes one_sensor_frame(std::uint8_t status, std::uint8_t res, std::uint16_t x, std::uint16_t y, std::uint16_t z) {
+  ballchain_wire_data_t d{};
+  d.num_sensors = 1;
+  d.sensors[0].address = 0x0C;
+  d.sensors[0].status = status;
+  d.sensors[0].gain_sel = 7;
+  d.sensors[0].hallconf = 0xC;
+  d.sensors[0].res_x = d.sensors[0].res_y = d.sensors[0].res_z = res;
+  d.sensors[0].raw_x = x;
+  d.sensors[0].raw_y = y;
+  d.sensors[0].raw_z = z;
+  std::uint8_t payload[64], frame[80];
+  const std::size_t len = ballchain_wire_pack_data(&d, payload, sizeof payload);
+  const std::size_t n = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_DATA, payload, len, frame, sizeof frame);
+  return Bytes(frame, frame + n);
+}
+
+TEST(FrameStream, TheHostRefusesAWordAtTheLimitOfItsResolution) {
+  // Limits by the datasheet: RES 0/1 signed 16 bit, RES 2 0..65535, RES 3
+  // 0..32767; the middle of each range is zero field.
+  struct Case {
+    std::uint8_t res;
+    std::uint16_t low, high, zero;
+  };
+  const Case cases[] = {{0, 0x8000, 0x7FFF, 0}, {1, 0x8000, 0x7FFF, 0}, {2, 0, 0xFFFF, 32768}, {3, 0, 0x7FFF, 16384}};
+  std::uint64_t saturated = 0;
+  for (const Case& c : cases) {
+    for (int axis = 0; axis < 3; ++axis) {
+      for (std::uint16_t limit : {c.low, c.high}) {
+        std::uint16_t w[3] = {c.zero, c.zero, c.zero};
+        w[axis] = limit;
+        FrameStream s;
+        ASSERT_EQ(feed(s, one_sensor_frame(0, c.res, w[0], w[1], w[2])).back(), StreamEvent::kData);
+        EXPECT_EQ(s.data().sensor_status[0], 6) << "RES " << int(c.res) << " axis " << axis << " word " << limit;
+        EXPECT_TRUE(std::isnan(s.data().field_T[0][0]) && std::isnan(s.data().field_T[0][1]) &&
+                    std::isnan(s.data().field_T[0][2]));
+        EXPECT_EQ(s.stats().samples_saturated, 1u);
+        EXPECT_EQ(s.stats().sensor_errors, 0u);
+        ++saturated;
+        // One count inside the range is a reading: (limit -/+ 1 - zero) counts.
+        w[axis] = static_cast<std::uint16_t>(limit == c.low ? c.low + 1 : c.high - 1);
+        FrameStream t;
+        feed(t, one_sensor_frame(0, c.res, w[0], w[1], w[2]));
+        ASSERT_EQ(t.data().sensor_status[0], 0) << "RES " << int(c.res) << " axis " << axis;
+        const double lsb_uT = (axis == 2 ? 0.242 : 0.150) * (1 << c.res);
+        const int counts = c.res <= 1 ? static_cast<std::int16_t>(w[axis]) : w[axis] - c.zero;
+        EXPECT_NEAR(t.data().field_T[0][axis], counts * lsb_uT * 1e-6, 1e-9);
+        EXPECT_EQ(t.stats().samples_saturated, 0u);
+      }
+    }
+  }
+  EXPECT_EQ(saturated, 4u * 3u * 2u);
+  // The board's own flag is honoured even when the words look fine.
+  FrameStream s;
+  feed(s, one_sensor_frame(6, 0, 10, 20, 30));
+  EXPECT_EQ(s.data().sensor_status[0], 6);
+  EXPECT_TRUE(std::isnan(s.data().field_T[0][0]));
+  EXPECT_EQ(s.stats().samples_saturated, 1u);
+  // Other board statuses stay what they are and count as sensor errors.
+  for (std::uint8_t status : {1, 2, 3, 4, 7}) {
+    FrameStream e;
+    feed(e, one_sensor_frame(status, 0, 0, 0, 0));
+    EXPECT_EQ(e.data().sensor_status[0], status);
+    EXPECT_TRUE(std::isnan(e.data().field_T[0][2]));
+    EXPECT_EQ(e.stats().sensor_errors, 1u);
+    EXPECT_EQ(e.stats().samples_saturated, 0u);
+  }
 }
 
 TEST(FrameStream, GarbageAndBadCrcAreCountedAndEveryGoodFrameSurvives) {
@@ -169,8 +278,38 @@ TEST(FrameStream, BoardClockIsUnwrappedAcrossItsWrap) {
   FrameStream s;
   feed(s, data_frame(0, 0xFFFFF000u));
   EXPECT_EQ(s.data().board_utime, 0xFFFFF000ll);
+  EXPECT_EQ(s.data().sample_utime[0], 0xFFFFF000ll - 400);
   feed(s, data_frame(1, 0x00000800u));
   EXPECT_EQ(s.data().board_utime, 0x100000800ll);
+  EXPECT_EQ(s.data().sample_utime[3], 0x100000800ll - 100);
+  // The frame closes just after the wrap, its samples ended just before it.
+  feed(s, data_frame(2, 0xFFFFFF00u));
+  EXPECT_EQ(s.data().board_utime, 0x1FFFFFF00ll);
+  feed(s, data_frame(3, 0x00000100u));
+  EXPECT_EQ(s.data().board_utime, 0x200000100ll);
+  for (int j = 0; j < 4; ++j) EXPECT_EQ(s.data().sample_utime[j], 0x200000100ll - 100 * (4 - j)) << j;
+  EXPECT_LT(s.data().sample_utime[0], 0x200000000ll);  // on the wire 0xFFFFFF70: before the wrap
+}
+
+TEST(BoardClock, RunningMinimumOfArrivalMinusCloseMapsBoardToHost) {
+  ballchain::io::BoardClock c;
+  EXPECT_FALSE(c.valid());
+  EXPECT_EQ(c.offset_us(), 0);
+  // Board time 0 is host time 1,000,000 us; frames arrive 300, 120, 500 us
+  // after they closed.
+  c.observe(1000000 + 1000 + 300, 1000);
+  EXPECT_TRUE(c.valid());
+  EXPECT_EQ(c.offset_us(), 1000300);
+  c.observe(1000000 + 3000 + 120, 3000);
+  EXPECT_EQ(c.offset_us(), 1000120);
+  c.observe(1000000 + 5000 + 500, 5000);  // a slow one does not move it
+  EXPECT_EQ(c.offset_us(), 1000120);
+  // A sample that ended 789 us before the frame at board 5000 closed.
+  EXPECT_EQ(c.to_host_us(5000 - 789), 1000000 + 5000 - 789 + 120);
+  c.reset();  // a new connection or a board reset: the old offset is gone
+  EXPECT_FALSE(c.valid());
+  c.observe(2000000 + 40 + 900, 40);
+  EXPECT_EQ(c.offset_us(), 2000900);
 }
 
 TEST(FrameStream, UnsupportedHallconfGivesStatusFiveAndNaN) {

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # ctest lcm_spy_decodes_the_channels: ballchain_sim + ballchain_server publish;
 # SpyTypesCheck.java decodes every channel through lcm-spy's type database
-# and our jar. Run inside netns_run.sh.
+# and our jar (and checks protocol 2's fields); scripts/print_shapes.py
+# decodes SHAPE, RAW and STATUS. Run inside netns_run.sh.
 #   lcm_spy_types.sh SIM SERVER SETUP JAR LCM_JAR JAVAC JAVA
 set -euo pipefail
 sim=$1 server=$2 setup=$3 jar=$4 lcm_jar=$5 javac=$6 java=$7
@@ -20,7 +21,14 @@ for _ in $(seq 100); do [ -e "$work/board" ] && break; sleep 0.05; done
 pids+=($!)
 JDK_JAVA_OPTIONS=-XX:+IgnoreUnrecognizedVMOptions "$java" -Djava.net.preferIPv4Stack=true \
   -cp "$lcm_jar:$jar:$work" SpyTypesCheck "$url" SPY_ 20
-# The Python example decodes the shape stream too (without the lcm module).
+# The Python example decodes the shape, raw and status streams too (without
+# the lcm module).
 if [ -n "${PRINT_SHAPES:-}" ] && command -v python3 >/dev/null; then
   timeout 20 python3 "$PRINT_SHAPES" --lcm-url "$url" --channel SPY_SHAPE --count 3 --types "$PYTHON_TYPES"
+  timeout 20 python3 "$PRINT_SHAPES" --lcm-url "$url" --channel SPY_RAW --count 2 --types "$PYTHON_TYPES" |
+    tee "$work/raw.out"
+  grep -q "conversions ended (100 75 50 25) us before the frame closed" "$work/raw.out"
+  timeout 20 python3 "$PRINT_SHAPES" --lcm-url "$url" --channel SPY_STATUS --count 1 --types "$PYTHON_TYPES" |
+    tee "$work/status.out"
+  grep -q "samples_saturated 0" "$work/status.out"
 fi

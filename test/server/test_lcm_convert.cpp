@@ -30,7 +30,9 @@ TEST(LcmConvert, RawFieldSurvivesMemq) {
   f.num_sensors = 2;
   f.field_T[0] = {1e-6, -2e-6, 3e-6};
   f.field_T[1] = {4e-6, 5e-6, -6e-6};
-  f.sensor_status[1] = 3;
+  f.sensor_status[1] = 6;  // saturated
+  f.sample_utime[0] = 0x100000800ll - 789;
+  f.sample_utime[1] = 0x100000800ll - 25;
   const ballchain::raw_field_t msg = ballchain::lcm::to_message(f);
   lcm.publish(ch.raw, &msg);
   ASSERT_GT(lcm.handleTimeout(100), 0);
@@ -42,7 +44,29 @@ TEST(LcmConvert, RawFieldSurvivesMemq) {
   ASSERT_EQ(r.num_sensors, 2);
   EXPECT_EQ(r.field_T[1][2], -6e-6);
   EXPECT_EQ(r.field_T[0][1], -2e-6);
-  EXPECT_EQ(r.sensor_status[1], 3);
+  EXPECT_EQ(r.sensor_status[1], 6);
+  ASSERT_EQ(r.sample_utime.size(), 2u);
+  EXPECT_EQ(r.sample_utime[0], 0x100000800ll - 789);
+  EXPECT_EQ(r.sample_utime[1], 0x100000800ll - 25);
+}
+
+TEST(LcmConvert, StatusCarriesSaturatedSamples) {
+  ::lcm::LCM lcm("memq://");
+  ASSERT_TRUE(lcm.good());
+  struct StatusSink {
+    std::vector<ballchain::status_t> got;
+    void on(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::status_t* m) { got.push_back(*m); }
+  } sink;
+  lcm.subscribe("ST", &StatusSink::on, &sink);
+  ballchain::status_t st{};
+  st.device = "/dev/null";
+  st.frames_bad_crc = 3;
+  st.samples_saturated = 1234567890123ll;
+  lcm.publish("ST", &st);
+  ASSERT_GT(lcm.handleTimeout(100), 0);
+  ASSERT_EQ(sink.got.size(), 1u);
+  EXPECT_EQ(sink.got[0].samples_saturated, 1234567890123ll);
+  EXPECT_EQ(sink.got[0].frames_bad_crc, 3);
 }
 
 TEST(LcmConvert, TruthShapeHasTheModelsBallsAndTip) {

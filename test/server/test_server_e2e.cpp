@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <lcm/lcm-cpp.hpp>
 #include <random>
 #include <string>
@@ -37,13 +38,14 @@ class ServerE2E : public ::testing::Test {
     url_ = "udpm://239.255.76.67:" + std::to_string(port) + "?ttl=0";
     prefix_ = "T" + std::to_string(std::hash<std::string>{}(info->name()) % 100000) + "_";
     device_ = dir_ + "/board";
+    setup_path_ = kSetup;
   }
   void TearDown() override {
     if (!dir_.empty()) std::system(("rm -rf " + dir_).c_str());
   }
 
   std::unique_ptr<Process> start_sim(std::vector<std::string> extra) {
-    std::vector<std::string> argv = {BALLCHAIN_SIM_EXE, "--setup", kSetup, "--lcm-url", url_,
+    std::vector<std::string> argv = {BALLCHAIN_SIM_EXE, "--setup", setup_path_, "--lcm-url", url_,
                                      "--channel-prefix", prefix_, "--link", device_};
     argv.insert(argv.end(), extra.begin(), extra.end());
     auto sim = std::make_unique<Process>(argv, dir_ + "/sim.err");
@@ -52,14 +54,34 @@ class ServerE2E : public ::testing::Test {
     return sim;
   }
   std::unique_ptr<Process> start_server(std::vector<std::string> extra = {}) {
-    std::vector<std::string> argv = {BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--device", device_,
+    std::vector<std::string> argv = {BALLCHAIN_SERVER_EXE, "--setup", setup_path_, "--device", device_,
                                      "--lcm-url", url_, "--channel-prefix", prefix_};
     argv.insert(argv.end(), extra.begin(), extra.end());
     return std::make_unique<Process>(argv, dir_ + "/server.err");
   }
   std::string server_stderr() const { return ballchain::test::read_file(dir_ + "/server.err"); }
+  std::string sim_stderr() const { return ballchain::test::read_file(dir_ + "/sim.err"); }
+  /// Config I with `edit` applied, written to a file the sim and the server read.
+  template <typename Edit>
+  void use_setup(Edit edit) {
+    ballchain::Setup setup = ballchain::load_setup(kSetup);
+    edit(setup);
+    setup_path_ = dir_ + "/setup.yaml";
+    ballchain::save_setup(setup, setup_path_);
+  }
+  /// Runs sim and server for `seconds` (LCM handled meanwhile) with the sim's extra arguments.
+  void run(::lcm::LCM& lcm, std::vector<std::string> sim_args, double seconds) {
+    auto sim = start_sim(std::move(sim_args));
+    auto server = start_server({"--status-period-s", "0.25"});
+    ballchain::test::spin(lcm, seconds);
+    server->signal(SIGINT);
+    EXPECT_EQ(server->wait(5000), 0) << server_stderr();
+    ballchain::test::spin(lcm, 0.1);
+    sim->signal(SIGTERM);
+    EXPECT_EQ(sim->wait(5000), 0);
+  }
 
-  std::string dir_, url_, prefix_, device_;
+  std::string dir_, url_, prefix_, device_, setup_path_;
 };
 
 struct TipErrors {
@@ -154,8 +176,161 @@ TEST_F(ServerE2E, EstimatesAtLeast95PercentOfFramesAt500HzWithTipErrorsAsTheNois
   EXPECT_NEAR(mid.estimate_rate_hz, 500.0, 50.0);
   EXPECT_GT(mid.latency_p50_us, 0.0);
   EXPECT_LT(mid.latency_p50_us, 2000.0);
+  EXPECT_EQ(st.samples_saturated, 0);
+  // Time: shape_t.utime is when the field was measured. The sim stamps its
+  // truth when it closes the frame; its four conversions end 100, 75, 50
+  // and 25 us before that (mean 62.5 us); the mapping through the running
+  // minimum of (arrival - close) adds the smallest pty delay.
+  std::vector<double> lead_us, age_gap_us;
+  for (const auto& s : c.shapes) {
+    auto it = c.truth_utime.find(s.msg.seq);
+    if (it == c.truth_utime.end()) continue;
+    lead_us.push_back(static_cast<double>(s.msg.utime - it->second));
+    // latency_us runs from utime to the publish call: no later than the
+    // subscriber's receipt.
+    age_gap_us.push_back(static_cast<double>(s.receive_utime - s.msg.utime - s.msg.latency_us));
+  }
+  ASSERT_GT(lead_us.size(), 100u);
+  std::sort(lead_us.begin(), lead_us.end());
+  std::sort(age_gap_us.begin(), age_gap_us.end());
+  const double lead_p50 = lead_us[lead_us.size() / 2];
+  EXPECT_GT(lead_p50, -62.5 - 100) << "shape utime minus truth utime, median us";
+  EXPECT_LT(lead_p50, -62.5 + 500) << "shape utime minus truth utime, median us";
+  EXPECT_GE(age_gap_us[age_gap_us.size() / 20], -100.0) << "latency_us exceeds receive - utime";
+  EXPECT_LT(age_gap_us[age_gap_us.size() / 2], 2000.0);
   const std::string err = server_stderr();
   EXPECT_NE(err.find("ballchain_server: stopped: frames_ok"), std::string::npos) << err;
+  // The setup names no settings: the server sends none.
+  EXPECT_EQ(sim_stderr().find("SET_SETTINGS"), std::string::npos) << sim_stderr();
+  EXPECT_EQ(err.find("settings"), std::string::npos) << err;
+}
+
+TEST_F(ServerE2E, SetupSettingsAreSentOnceForAllSensorsAndConfirmed) {
+  use_setup([](ballchain::Setup& s) {
+    for (auto& sensor : s.sensors) sensor.settings = ballchain::SensorSettings{5, 0xC, {1, 1, 2}, 1, 1};
+  });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "500", "--trajectory", "sweep", "--noise-uT", "1"}, 2.5);
+  const std::string sim = sim_stderr(), err = server_stderr();
+  // One command, address 0, the setup's settings, accepted.
+  EXPECT_NE(sim.find("SET_SETTINGS address 0x00: GAIN_SEL 5, HALLCONF 0xC, RES 1/1/2, OSR 1, DIG_FILT 1 applied"),
+            std::string::npos) << sim;
+  EXPECT_NE(sim.find("1 SET_SETTINGS commands (0 refused)"), std::string::npos) << sim;
+  EXPECT_NE(err.find("board confirms the setup's sensor settings (4 sensors, 1 command)"), std::string::npos) << err;
+  EXPECT_EQ(err.find("differ"), std::string::npos) << err;
+  // Counts at the new settings convert right: the estimates still track.
+  ASSERT_GT(c.shapes.size(), 500u);
+  const TipErrors e = tip_errors(c);
+  EXPECT_LT(e.rms_m, 1.5e-3) << "rms " << e.rms_m;
+}
+
+TEST_F(ServerE2E, PerSensorSettingsAreOneCommandEachAndResentAfterABoardReset) {
+  use_setup([](ballchain::Setup& s) {
+    for (int j = 0; j < s.num_sensors(); ++j) {
+      s.sensors[j].settings = ballchain::SensorSettings{7, 0xC, {0, 0, 0}, 0, 2 + j};
+    }
+  });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "500", "--trajectory", "static", "--reset-after-s", "1.0"}, 2.5);
+  const std::string sim = sim_stderr(), err = server_stderr();
+  // Four commands at the start, four again after the board restarted.
+  EXPECT_NE(sim.find("8 SET_SETTINGS commands (0 refused)"), std::string::npos) << sim;
+  EXPECT_NE(sim.find("SET_SETTINGS address 0x0F: GAIN_SEL 7, HALLCONF 0xC, RES 0/0/0, OSR 0, DIG_FILT 5 applied"),
+            std::string::npos) << sim;
+  EXPECT_NE(err.find("the board restarted"), std::string::npos) << err;
+  EXPECT_NE(err.find("board confirms the setup's sensor settings (4 sensors, 4 commands)"), std::string::npos) << err;
+  // The clock mapping restarts with the board's clock: estimates after the
+  // reset carry times that go on from those before it.
+  ASSERT_GT(c.shapes.size(), 600u);
+  std::int64_t max_step = 0, min_step = 1 << 30;
+  for (std::size_t i = 1; i < c.shapes.size(); ++i) {
+    const std::int64_t step = c.shapes[i].msg.utime - c.shapes[i - 1].msg.utime;
+    max_step = std::max(max_step, step);
+    min_step = std::min(min_step, step);
+  }
+  EXPECT_LT(max_step, 100000) << "a jump in shape utime";
+  EXPECT_GT(min_step, -100000) << "shape utime went back";
+}
+
+TEST_F(ServerE2E, SettingsTheBoardIgnoresAreOneLinePerSensorAndRetried) {
+  use_setup([](ballchain::Setup& s) {
+    for (auto& sensor : s.sensors) sensor.settings = ballchain::SensorSettings{7, 0xC, {0, 0, 0}, 2, 3};
+  });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "200", "--trajectory", "static", "--ignore-settings"}, 3.0);
+  const std::string sim = sim_stderr(), err = server_stderr();
+  EXPECT_NE(err.find("sensor 0x0C (s0): settings in force differ from the setup: OSR 0 (setup 2), DIG_FILT 2 "
+                     "(setup 3); retrying (attempt 2 of 4)"),
+            std::string::npos) << err;
+  EXPECT_NE(err.find("sensor 0x0F (s3): settings in force differ"), std::string::npos) << err;
+  EXPECT_NE(err.find("gave up after 4 attempts"), std::string::npos) << err;
+  EXPECT_NE(sim.find("4 SET_SETTINGS commands (0 refused)"), std::string::npos) << sim;
+  // Retries are rate-limited: the first line of each sensor, then the final one.
+  std::size_t lines = 0;
+  for (std::size_t at = err.find("0x0C (s0): settings in force"); at != std::string::npos;
+       at = err.find("0x0C (s0): settings in force", at + 1)) {
+    ++lines;
+  }
+  EXPECT_EQ(lines, 2u) << err;
+  EXPECT_GT(c.shapes.size(), 200u);  // estimates go on meanwhile
+}
+
+TEST_F(ServerE2E, SettingsTheBoardRefusesAreReportedAndRetried) {
+  use_setup([](ballchain::Setup& s) { s.sensors[1].settings = ballchain::SensorSettings{6, 0xC, {0, 0, 0}, 0, 3}; });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "200", "--trajectory", "static", "--refuse-settings"}, 3.0);
+  const std::string sim = sim_stderr(), err = server_stderr();
+  EXPECT_NE(err.find("board refused the settings for sensor 0x0D (s1) (ERROR BAD_SETTINGS): GAIN_SEL 6, HALLCONF "
+                     "0xC, RES 0/0/0, OSR 0, DIG_FILT 3; it keeps its old settings; retrying (attempt 2 of 4)"),
+            std::string::npos) << err;
+  EXPECT_NE(err.find("gave up after 4 attempts"), std::string::npos) << err;
+  EXPECT_NE(sim.find("4 SET_SETTINGS commands (4 refused)"), std::string::npos) << sim;
+}
+
+TEST_F(ServerE2E, SaturatedSamplesAreDroppedAndCountedUntilTheSettingsWidenTheRange) {
+  // 10 mT of background on sensor 3's x: beyond GAIN_SEL 7 RES 0
+  // (32767 x 0.150 uT = 4.9 mT), within RES 2 (4 x 4.9 mT).
+  use_setup([](ballchain::Setup& s) { s.sensors[3].offset_T = Eigen::Vector3d(0.010, 0, 0); });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  {
+    Collector c(lcm, prefix_);
+    run(lcm, {"--rate-hz", "500", "--trajectory", "sweep", "--noise-uT", "1"}, 2.2);
+    ASSERT_GE(c.status.size(), 2u);
+    const ballchain::status_t& st = c.status.back();
+    // Every frame's sensor 3 is saturated, dropped, counted.
+    EXPECT_GT(st.frames_ok, 500);
+    EXPECT_EQ(st.samples_saturated, st.frames_ok);
+    EXPECT_NE(server_stderr().find("sensor 0x0F: saturated"), std::string::npos) << server_stderr();
+    EXPECT_NE(server_stderr().find("samples_saturated"), std::string::npos);
+    // The three others still give estimates.
+    EXPECT_GE(static_cast<double>(c.shapes.size()), 0.9 * st.frames_ok);
+    const TipErrors e = tip_errors(c);
+    EXPECT_LT(e.rms_m, 3e-3) << "rms " << e.rms_m;
+  }
+  use_setup([](ballchain::Setup& s) {
+    s.sensors[3].offset_T = Eigen::Vector3d(0.010, 0, 0);
+    s.sensors[3].settings = ballchain::SensorSettings{7, 0xC, {2, 2, 2}, 0, 2};
+  });
+  prefix_ += "B";
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "500", "--trajectory", "sweep", "--noise-uT", "1"}, 2.2);
+  ASSERT_GE(c.status.size(), 2u);
+  const ballchain::status_t& st = c.status.back();
+  // Only the frames before the settings took effect are saturated.
+  EXPECT_LT(st.samples_saturated, 50) << server_stderr();
+  EXPECT_NE(server_stderr().find("board confirms the setup's sensor settings (1 sensor, 1 command)"),
+            std::string::npos) << server_stderr();
+  const TipErrors e = tip_errors(c);
+  EXPECT_LT(e.rms_m, 1.5e-3) << "rms " << e.rms_m;
 }
 
 TEST_F(ServerE2E, PtyClosedAndReopenedMidStreamIsReportedAndTheStreamResumes) {
@@ -258,7 +433,15 @@ TEST_F(ServerE2E, ReplaysAnLcmLogOfRawFieldsThroughTheEstimator) {
       raw.num_sensors = 4;
       raw.field_T.assign(4, std::vector<double>(3));
       raw.sensor_status.assign(4, 0);
+      // Conversions end 400, 300, 200, 100 us before the frame closes; the
+      // host received it 0 us (frame 0) or up to 700 us later.
+      raw.utime += (i * 37) % 700;
+      raw.sample_utime = {raw.board_utime - 400, raw.board_utime - 300, raw.board_utime - 200, raw.board_utime - 100};
       for (int k = 0; k < 12; ++k) raw.field_T[k / 3][k % 3] = q[k] + noise(rng);
+      if (i % 10 == 5) {  // sensor 0 saturated: dropped from the estimate and from the mean time
+        raw.sensor_status[0] = 6;
+        for (int a = 0; a < 3; ++a) raw.field_T[0][a] = std::numeric_limits<double>::quiet_NaN();
+      }
       std::vector<std::uint8_t> buf(raw.getEncodedSize());
       raw.encode(buf.data(), 0, static_cast<int>(buf.size()));
       ::lcm::LogEvent ev;
@@ -284,13 +467,19 @@ TEST_F(ServerE2E, ReplaysAnLcmLogOfRawFieldsThroughTheEstimator) {
     const Eigen::Vector3d tip(s.msg.tip_m[0], s.msg.tip_m[1], s.msg.tip_m[2]);
     max_err = std::max(max_err, (tip - tips[s.msg.seq]).norm());
     sum2 += (tip - tips[s.msg.seq]).squaredNorm();
-    EXPECT_EQ(s.msg.utime, 1000000 + 2000 * s.msg.seq);
+    // Board time 0 is host time 1,000,000 (the fastest frame, frame 0):
+    // utime is the mean end of conversion of the sensors used.
+    const int mean_before_close_us = s.msg.seq % 10 == 5 ? 200 : 250;
+    EXPECT_EQ(s.msg.utime, 1000000 + 2000 * s.msg.seq - mean_before_close_us) << s.msg.seq;
   }
   // 1 uT noise: sub-millimetre on average (the 500 Hz test checks the
   // errors against the covariance).
   EXPECT_LT(std::sqrt(sum2 / 300), 0.5e-3);
   EXPECT_LT(max_err, 2.5e-3);
   EXPECT_NE(server_stderr().find("replayed 300 frames"), std::string::npos);
+  ballchain::test::spin(lcm, 0.2);  // the final STATUS
+  ASSERT_FALSE(c.status.empty());
+  EXPECT_EQ(c.status.back().samples_saturated, 30);
 }
 
 }  // namespace

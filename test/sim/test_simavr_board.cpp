@@ -473,4 +473,85 @@ TEST(SimavrBoard, ResetSensorsKeepsEverySensorOk) {
   expect_no_protocol_errors(rig);
 }
 
+// A slave holding SDA low (a sensor reset in the middle of a byte): the
+// transaction in progress never completes; after its 2 ms timeout the
+// firmware turns the TWI off, clocks SCL by hand (at most 9 pulses) until
+// SDA is released, makes a STOP, turns the TWI on again and reports ERROR
+// BUS_CLEARED; every sensor is back to OK soon after. A slave that never
+// lets go: at most 9 pulses per attempt, no STOP possible, and the frames
+// keep coming with the sensors flagged.
+TEST(SimavrBoard, ASlaveHoldingSdaLowIsFreedByTheBusClear) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.5));
+  const double t_hold = rig.board->now_s();
+  const size_t clears_before = rig.board->bus_clears().size();
+  rig.board->hold_sda_low(5);
+  ASSERT_TRUE(rig.run_until(t_hold + 0.05)) << "no crash";
+  EXPECT_FALSE(rig.board->sda_held()) << "the slave let SDA go after its 5 clocks";
+  const int pulses = rig.board->hold_scl_pulses();
+  EXPECT_GE(pulses, 5) << "SCL pulses made to free SDA";
+  EXPECT_LE(pulses, 9);
+  EXPECT_GE(rig.board->hold_stops(), 1) << "a STOP (SDA rising while SCL high) after SDA was released";
+  const auto& clears = rig.board->bus_clears();
+  ASSERT_GT(clears.size(), clears_before) << "the TWI was turned off to clear the bus";
+  const auto& c = clears[clears_before];
+  EXPECT_TRUE(c.sda_held_at_off);
+  EXPECT_TRUE(c.released);
+  EXPECT_EQ(c.stops, 1);
+  EXPECT_GE(c.t_on_s, c.t_off_s) << "the TWI on again";
+  EXPECT_LT(c.t_off_s - t_hold, 0.005) << "the 2 ms timeout of the transaction in progress";
+  double t_err = -1;
+  for (const auto& e : rig.errors(t_hold))
+    if (e.second.code == BALLCHAIN_ERROR_BUS_CLEARED && e.second.address == 0 && t_err < 0) t_err = e.first->t_s;
+  EXPECT_GE(t_err, 0) << "an ERROR frame BUS_CLEARED (address 0)";
+  std::printf("[ measured ] SDA held at %.4f s: TWI off at %.4f s, %d SCL pulses, %d STOP, TWI on at %.4f s, "
+              "ERROR BUS_CLEARED at %.4f s; %zu TWI-off periods in 50 ms\n",
+              t_hold, c.t_off_s, c.scl_pulses, c.stops, c.t_on_s, t_err, clears.size() - clears_before);
+  const WindowStats w = rig.run_window(t_hold + 1.5, t_hold + 2.5);
+  print_window("after the bus clear", w);
+  for (int j = 0; j < 4; ++j) expect_valid(w, j, 400.0);
+  EXPECT_EQ(rig.board->bus_clears().size(), clears_before + 1) << "one bus clear";
+  expect_clean_stream(rig);
+  // The stuck transaction may have been the read of a reply: the next
+  // command to that sensor then comes with its reply unread (one model
+  // complaint, "new command while the previous reply was not read").
+  const auto perr = rig.protocol_errors();
+  EXPECT_LE(perr.size(), 1u) << (perr.empty() ? "" : perr[0]);
+}
+
+TEST(SimavrBoard, ADeadSlaveHoldingSdaLowDoesNotHangTheBoard) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.5));
+  const double t_hold = rig.board->now_s();
+  const size_t clears_before = rig.board->bus_clears().size();
+  rig.board->hold_sda_low(-1);  // never lets go
+  ASSERT_TRUE(rig.run_until(t_hold + 2.5)) << "no crash";
+  EXPECT_TRUE(rig.board->sda_held());
+  const auto& clears = rig.board->bus_clears();
+  ASSERT_GT(clears.size(), clears_before + 1) << "bus clears keep being tried";
+  int over = 0, stops = 0;
+  for (size_t k = clears_before; k < clears.size(); ++k) {
+    over += clears[k].scl_pulses > 9;
+    stops += clears[k].stops;
+    EXPECT_GE(clears[k].scl_pulses, 9) << "SDA stays low: all 9 pulses (attempt " << k - clears_before << ")";
+  }
+  EXPECT_EQ(over, 0) << "at most 9 SCL pulses per attempt";
+  EXPECT_EQ(stops, 0) << "no STOP can be made while SDA is held";
+  const auto ds = rig.data(t_hold + 0.1);
+  ASSERT_GE(ds.size(), 2u) << "DATA frames keep coming";
+  double gap = 0;
+  for (size_t k = 1; k < ds.size(); ++k) gap = std::max(gap, ds[k].frame->t_s - ds[k - 1].frame->t_s);
+  EXPECT_LT(gap, 0.1) << "no hang: the longest gap between DATA frames";
+  for (const auto& x : ds)
+    for (int j = 0; j < 4; ++j) EXPECT_NE(x.d.sensors[j].status, BALLCHAIN_SENSOR_OK) << "seq " << x.d.seq << " sensor " << j;
+  int cleared = 0;
+  for (const auto& e : rig.errors(t_hold)) cleared += e.second.code == BALLCHAIN_ERROR_BUS_CLEARED;
+  EXPECT_GE(cleared, 1);
+  std::printf("[ measured ] dead slave: %zu bus clears in 2.5 s, %zu DATA frames after 0.1 s (longest gap %.1f ms), "
+              "%d ERROR BUS_CLEARED\n",
+              clears.size() - clears_before, ds.size(), gap * 1e3, cleared);
+  EXPECT_EQ(rig.dec.stats.frames_bad_crc, 0u);
+  EXPECT_EQ(rig.seq_gaps(), 0);
+}
+
 }  // namespace

@@ -3,9 +3,10 @@
 // Expectations are independent of the C code: golden frames are written by
 // test/data/wire/make_golden.py (Python struct + binascii.crc_hqx), the CRC
 // check value is the catalogue's 0x29B1, sensitivities are the MLX90393
-// datasheet's table (DESIGN.md section 5).
+// datasheet's table, the settings rule is the datasheet's list (written here).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <fstream>
@@ -72,7 +73,8 @@ Bytes payload_of(const Bytes& frame) {
   return Bytes(frame.begin() + BALLCHAIN_WIRE_HEADER_SIZE, frame.end() - BALLCHAIN_WIRE_CRC_SIZE);
 }
 
-const char* const kGolden[] = {"data_4", "info_4", "error_nack", "cmd_query_info"};
+const char* const kGolden[] = {"data_4", "info_4", "error_nack", "cmd_query_info", "cmd_set_settings"};
+constexpr size_t kNumGolden = sizeof kGolden / sizeof kGolden[0];
 
 TEST(WireCrc, CheckValueOf123456789Is29B1) {
   const char* s = "123456789";
@@ -84,6 +86,19 @@ TEST(WireCrc, ByteAndBlockAgree) {
   uint16_t c = BALLCHAIN_WIRE_CRC_INIT;
   for (uint8_t b : data) c = ballchain_wire_crc16_byte(c, b);
   EXPECT_EQ(c, ballchain_wire_crc16(BALLCHAIN_WIRE_CRC_INIT, data, sizeof data));
+}
+
+TEST(WireGolden, EveryGoldenFrameSpeaksVersion2) {
+  EXPECT_EQ(BALLCHAIN_WIRE_VERSION, 2u);
+  for (const char* name : kGolden) {
+    const Bytes frame = read_hex(name);
+    ASSERT_GE(frame.size(), BALLCHAIN_WIRE_OVERHEAD) << name;
+    EXPECT_EQ(frame[2], 2) << name;
+  }
+  // Protocol 2 sizes: 16-byte samples, 9-byte INFO entries, 6-byte SET_SETTINGS.
+  EXPECT_EQ(BALLCHAIN_WIRE_DATA_SIZE(4), 9u + 16u * 4u);
+  EXPECT_EQ(BALLCHAIN_WIRE_INFO_SIZE(4), 18u + 9u * 4u);
+  EXPECT_EQ(BALLCHAIN_WIRE_SETTINGS_SIZE, 6u);
 }
 
 TEST(WireGolden, DataFrameDecodesToTheValuesItWasWrittenFrom) {
@@ -101,23 +116,41 @@ TEST(WireGolden, DataFrameDecodesToTheValuesItWasWrittenFrom) {
   EXPECT_EQ(d.seq, 7u);
   EXPECT_EQ(d.board_utime, 123456789u);
   ASSERT_EQ(d.num_sensors, 4);
+  // 0x0C: ok, defaults (GAIN_SEL 7, HALLCONF 0xC, RES 0, OSR 0, DIG_FILT 2).
   EXPECT_EQ(d.sensors[0].address, 0x0C);
   EXPECT_EQ(d.sensors[0].status, BALLCHAIN_SENSOR_OK);
   EXPECT_EQ(d.sensors[0].mlx_status, 0x22);
   EXPECT_EQ(d.sensors[0].gain_sel, 7);
   EXPECT_EQ(d.sensors[0].hallconf, 0x0C);
+  EXPECT_EQ(d.sensors[0].osr, 0);
+  EXPECT_EQ(d.sensors[0].dig_filt, 2);
   EXPECT_EQ(d.sensors[0].raw_x, 100);
   EXPECT_EQ(d.sensors[0].raw_y, 0xFF38);
   EXPECT_EQ(d.sensors[0].raw_z, 1000);
-  EXPECT_EQ(d.sensors[1].raw_x, 0x8000);
-  EXPECT_EQ(d.sensors[1].raw_y, 0x7FFF);
+  EXPECT_EQ(d.sensors[0].sample_utime, 123456000u);
+  // 0x0D: saturated, x at the RES 0 limit.
+  EXPECT_EQ(d.sensors[1].status, 6);
+  EXPECT_EQ(d.sensors[1].raw_x, 0x7FFF);
+  EXPECT_EQ(d.sensors[1].raw_y, 0x0123);
+  EXPECT_EQ(d.sensors[1].raw_z, 0xFE00);
+  EXPECT_EQ(d.sensors[1].sample_utime, 123456250u);
+  // 0x0E: no sample this frame.
   EXPECT_EQ(d.sensors[2].address, 0x0E);
-  EXPECT_EQ(d.sensors[2].status, BALLCHAIN_SENSOR_MISSING);
+  EXPECT_EQ(d.sensors[2].status, 7);
+  EXPECT_EQ(d.sensors[2].sample_utime, 0u);
+  // 0x0F: RES 2/2/3, OSR 1, DIG_FILT 1.
   EXPECT_EQ(d.sensors[3].res_x, 2);
   EXPECT_EQ(d.sensors[3].res_y, 2);
   EXPECT_EQ(d.sensors[3].res_z, 3);
+  EXPECT_EQ(d.sensors[3].osr, 1);
+  EXPECT_EQ(d.sensors[3].dig_filt, 1);
   EXPECT_EQ(d.sensors[3].raw_x, 32769);
+  EXPECT_EQ(d.sensors[3].raw_y, 32767);
   EXPECT_EQ(d.sensors[3].raw_z, 16386);
+  EXPECT_EQ(d.sensors[3].sample_utime, 123456700u);
+  // The status codes the board sends (ballchain_wire.h) are the protocol's.
+  EXPECT_EQ(BALLCHAIN_SENSOR_SATURATED, 6);
+  EXPECT_EQ(BALLCHAIN_SENSOR_NO_SAMPLE, 7);
   // Trailing bytes (a later minor version's appended fields) are ignored.
   Bytes longer = ev[0].payload;
   longer.push_back(0xAA);
@@ -135,19 +168,33 @@ TEST(WireGolden, InfoAndErrorFramesDecode) {
   ballchain_wire_info_t info;
   ASSERT_EQ(ballchain_wire_unpack_info(ev[0].payload.data(), ev[0].payload.size(), &info), 1);
   EXPECT_EQ(info.fw_major, 1);
-  EXPECT_EQ(info.protocol_version, 1);
+  EXPECT_EQ(info.fw_minor, 1);
+  EXPECT_EQ(info.protocol_version, 2);
   EXPECT_EQ(info.uart_baud, 1000000u);
   EXPECT_EQ(info.i2c_khz, 400);
-  EXPECT_EQ(info.conversion_us, 1353);
+  EXPECT_EQ(info.conversion_us, 2417);
   EXPECT_EQ(info.board_utime, 1000u);
   ASSERT_EQ(info.num_sensors, 4);
-  for (int j = 0; j < 4; ++j) {
+  for (int j = 0; j < 3; ++j) {
     EXPECT_EQ(info.sensors[j].address, 0x0C + j);
+    EXPECT_EQ(info.sensors[j].status, 0);
     EXPECT_EQ(info.sensors[j].gain_sel, 7);
     EXPECT_EQ(info.sensors[j].hallconf, 0x0C);
+    EXPECT_EQ(info.sensors[j].res_x + info.sensors[j].res_y + info.sensors[j].res_z, 0);
     EXPECT_EQ(info.sensors[j].osr, 0);
     EXPECT_EQ(info.sensors[j].dig_filt, 2);
+    EXPECT_EQ(info.sensors[j].period_us, 2033);
   }
+  EXPECT_EQ(info.sensors[3].address, 0x0F);
+  EXPECT_EQ(info.sensors[3].gain_sel, 5);
+  EXPECT_EQ(info.sensors[3].res_x, 1);
+  EXPECT_EQ(info.sensors[3].res_y, 1);
+  EXPECT_EQ(info.sensors[3].res_z, 2);
+  EXPECT_EQ(info.sensors[3].osr, 1);
+  EXPECT_EQ(info.sensors[3].dig_filt, 1);
+  EXPECT_EQ(info.sensors[3].period_us, 2417);
+  for (size_t n = 0; n < ev[0].payload.size(); ++n)
+    EXPECT_EQ(ballchain_wire_unpack_info(ev[0].payload.data(), n, &info), 0) << n;
   ev = f.push(read_hex("error_nack"));
   ASSERT_EQ(ev.size(), 1u);
   ASSERT_EQ(ev[0].type, BALLCHAIN_WIRE_TYPE_ERROR);
@@ -165,6 +212,147 @@ TEST(WireGolden, InfoAndErrorFramesDecode) {
   EXPECT_TRUE(ev[0].payload.empty());
   EXPECT_EQ(f.stats().frames_ok, 3u);
   EXPECT_EQ(f.stats().bytes_discarded, 0u);
+  // The new error codes of protocol 2.
+  EXPECT_EQ(BALLCHAIN_ERROR_BAD_SETTINGS, 7);
+  EXPECT_EQ(BALLCHAIN_ERROR_BUS_CLEARED, 8);
+}
+
+TEST(WireSettings, GoldenSetSettingsFrameUnpacksAndPacksBack) {
+  const Bytes frame = read_hex("cmd_set_settings");
+  Feeder f;
+  const auto ev = f.push(frame);
+  ASSERT_EQ(ev.size(), 1u);
+  ASSERT_EQ(ev[0].status, BALLCHAIN_WIRE_OK);
+  EXPECT_EQ(ev[0].type, 0x12);
+  EXPECT_EQ(ev[0].type, BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS);
+  ASSERT_EQ(ev[0].payload.size(), 6u);
+  ballchain_wire_settings_t s{};
+  ASSERT_EQ(ballchain_wire_unpack_settings(ev[0].payload.data(), ev[0].payload.size(), &s), 1);
+  EXPECT_EQ(s.address, 0);
+  EXPECT_EQ(s.gain_sel, 5);
+  EXPECT_EQ(s.hallconf, 0x0C);
+  EXPECT_EQ(s.res_x, 1);
+  EXPECT_EQ(s.res_y, 1);
+  EXPECT_EQ(s.res_z, 2);
+  EXPECT_EQ(s.osr, 1);
+  EXPECT_EQ(s.dig_filt, 1);
+  EXPECT_EQ(ballchain_wire_settings_allowed(&s), 1);
+  // The packer writes the script's bytes (and needs 6 bytes of room).
+  uint8_t p[16];
+  ASSERT_EQ(ballchain_wire_pack_settings(&s, p, sizeof p), 6u);
+  EXPECT_EQ(Bytes(p, p + 6), ev[0].payload);
+  EXPECT_EQ(ballchain_wire_pack_settings(&s, p, 5), 0u);
+  // A shorter payload does not unpack; a longer one does (appended fields).
+  for (size_t n = 0; n < 6; ++n) EXPECT_EQ(ballchain_wire_unpack_settings(ev[0].payload.data(), n, &s), 0) << n;
+  Bytes longer = ev[0].payload;
+  longer.push_back(0x55);
+  EXPECT_EQ(ballchain_wire_unpack_settings(longer.data(), longer.size(), &s), 1);
+}
+
+TEST(WireSettings, PackUnpackRoundTripsEveryValidSetting) {
+  for (uint8_t address : {uint8_t{0}, uint8_t{0x0C}, uint8_t{0x7F}}) {
+    for (uint8_t g = 0; g < 8; ++g) {
+      for (uint8_t r = 0; r < 64; ++r) {
+        for (uint8_t osr = 0; osr < 4; ++osr) {
+          for (uint8_t df = 0; df < 8; ++df) {
+            const ballchain_wire_settings_t in{address, g, 0x0C, static_cast<uint8_t>(r & 3),
+                                               static_cast<uint8_t>((r >> 2) & 3), static_cast<uint8_t>(r >> 4), osr,
+                                               df};
+            uint8_t p[BALLCHAIN_WIRE_SETTINGS_SIZE];
+            ASSERT_EQ(ballchain_wire_pack_settings(&in, p, sizeof p), BALLCHAIN_WIRE_SETTINGS_SIZE);
+            // Layout by hand: address, GAIN_SEL << 4 | HALLCONF, RES x | y << 2 | z << 4, OSR, DIG_FILT, 0.
+            ASSERT_EQ(p[0], address);
+            ASSERT_EQ(p[1], (g << 4) | 0x0C);
+            ASSERT_EQ(p[2], r);
+            ASSERT_EQ(p[3], osr);
+            ASSERT_EQ(p[4], df);
+            ASSERT_EQ(p[5], 0);
+            ballchain_wire_settings_t out{};
+            ASSERT_EQ(ballchain_wire_unpack_settings(p, sizeof p, &out), 1);
+            ASSERT_EQ(out.address, in.address);
+            ASSERT_EQ(out.gain_sel, in.gain_sel);
+            ASSERT_EQ(out.hallconf, in.hallconf);
+            ASSERT_EQ(out.res_x, in.res_x);
+            ASSERT_EQ(out.res_y, in.res_y);
+            ASSERT_EQ(out.res_z, in.res_z);
+            ASSERT_EQ(out.osr, in.osr);
+            ASSERT_EQ(out.dig_filt, in.dig_filt);
+          }
+        }
+      }
+    }
+  }
+}
+
+// MLX90393 datasheet: at HALLCONF 0xC these (OSR, DIG_FILT) pairs are not
+// permitted; HALLCONF 0xC is the only one this project converts.
+bool datasheet_allows(int gain, int hallconf, int rx, int ry, int rz, int osr, int df) {
+  static const int kForbidden[][2] = {{0, 0}, {0, 1}, {1, 0}};
+  if (gain < 0 || gain > 7 || hallconf != 12 || osr < 0 || osr > 3 || df < 0 || df > 7) return false;
+  for (int r : {rx, ry, rz}) {
+    if (r < 0 || r > 3) return false;
+  }
+  for (const auto& pair : kForbidden) {
+    if (osr == pair[0] && df == pair[1]) return false;
+  }
+  return true;
+}
+
+TEST(WireSettings, AllowedIsTheDatasheetRuleOverEveryCombination) {
+  int allowed = 0, total = 0;
+  for (int g = 0; g <= 8; ++g) {
+    for (int h = 0; h < 16; ++h) {
+      for (int rx = 0; rx <= 4; ++rx) {
+        for (int ry = 0; ry <= 4; ++ry) {
+          for (int rz = 0; rz <= 4; ++rz) {
+            for (int osr = 0; osr <= 4; ++osr) {
+              for (int df = 0; df <= 8; ++df) {
+                const ballchain_wire_settings_t s{0x0C, static_cast<uint8_t>(g), static_cast<uint8_t>(h),
+                                                  static_cast<uint8_t>(rx), static_cast<uint8_t>(ry),
+                                                  static_cast<uint8_t>(rz), static_cast<uint8_t>(osr),
+                                                  static_cast<uint8_t>(df)};
+                const bool expected = datasheet_allows(g, h, rx, ry, rz, osr, df);
+                ASSERT_EQ(ballchain_wire_settings_allowed(&s) != 0, expected)
+                    << "GAIN_SEL " << g << " HALLCONF " << h << " RES " << rx << ry << rz << " OSR " << osr
+                    << " DIG_FILT " << df;
+                allowed += expected;
+                ++total;
+              }
+            }
+          }
+        }
+      }
+    }
+  }
+  // 8 gains x 64 RES x (32 - 3) OSR/DIG_FILT pairs at HALLCONF 0xC only.
+  EXPECT_EQ(allowed, 8 * 64 * 29);
+  EXPECT_EQ(total, 9 * 16 * 125 * 5 * 9);
+  // The address does not matter (0 = every sensor).
+  const ballchain_wire_settings_t all{0, 7, 0x0C, 0, 0, 0, 0, 2};
+  EXPECT_EQ(ballchain_wire_settings_allowed(&all), 1);
+}
+
+TEST(WireSettings, RawSaturatedAtEveryResolution) {
+  // The limits of each RES's output (MLX90393 datasheet): RES 0 and 1 are
+  // two's complement (-32768..32767), RES 2 unsigned with offset 32768
+  // (0..65535), RES 3 unsigned with offset 16384 (0..32767).
+  for (int res = 0; res < 4; ++res) {
+    std::vector<uint16_t> limits;
+    if (res <= 1) limits = {static_cast<uint16_t>(static_cast<int16_t>(-32768)), static_cast<uint16_t>(32767)};
+    if (res == 2) limits = {0, 65535};
+    if (res == 3) limits = {0, 32767};
+    int hits = 0;
+    for (int raw = 0; raw <= 0xFFFF; ++raw) {
+      const bool expected = std::find(limits.begin(), limits.end(), raw) != limits.end();
+      ASSERT_EQ(ballchain_wire_raw_saturated(static_cast<uint16_t>(raw), static_cast<uint8_t>(res)) != 0, expected)
+          << "RES " << res << " raw " << raw;
+      hits += expected;
+    }
+    EXPECT_EQ(hits, 2) << "RES " << res;
+  }
+  // The golden frame's saturated sample is at the RES 0 limit.
+  EXPECT_EQ(ballchain_wire_raw_saturated(0x7FFF, 0), 1);
+  EXPECT_EQ(ballchain_wire_raw_saturated(0x7FFE, 0), 0);
 }
 
 TEST(WireGolden, EncoderReproducesEveryGoldenFrame) {
@@ -192,6 +380,21 @@ TEST(WireGolden, EncoderReproducesEveryGoldenFrame) {
   ballchain_wire_unpack_info(payload_of(read_hex("info_4")).data(), BALLCHAIN_WIRE_INFO_SIZE(4), &info);
   const size_t ni = ballchain_wire_pack_info(&info, p, sizeof p);
   EXPECT_EQ(Bytes(p, p + ni), payload_of(read_hex("info_4")));
+  EXPECT_EQ(ballchain_wire_pack_info(&info, p, BALLCHAIN_WIRE_INFO_SIZE(4) - 1), 0u);
+
+  // From fields written here (not decoded first): the golden DATA sample of
+  // 0x0C and the SET_SETTINGS command.
+  ballchain_wire_data_t one{};
+  one.seq = 7;
+  one.board_utime = 123456789;
+  one.num_sensors = 1;
+  one.sensors[0] = {0x0C, 0, 0x22, 7, 0x0C, 0, 0, 0, 0, 2, 100, 0xFF38, 1000, 123456000};
+  ASSERT_EQ(ballchain_wire_pack_data(&one, p, sizeof p), BALLCHAIN_WIRE_DATA_SIZE(1));
+  const Bytes golden_data = payload_of(read_hex("data_4"));
+  EXPECT_EQ(Bytes(p + 9, p + 25), Bytes(golden_data.begin() + 9, golden_data.begin() + 25));
+  const ballchain_wire_settings_t set{0, 5, 0x0C, 1, 1, 2, 1, 1};
+  const size_t ns = ballchain_wire_pack_settings(&set, p, sizeof p);
+  EXPECT_EQ(Bytes(p, p + ns), payload_of(read_hex("cmd_set_settings")));
 }
 
 TEST(WireGolden, EncodeInPlaceAndRejectsOversize) {
@@ -263,7 +466,7 @@ void expect_accounted(const Feeder& f, const std::vector<Decoded>& good, size_t 
 Bytes golden_stream(size_t n) {
   Bytes out;
   for (size_t i = 0; i < n; ++i) {
-    const Bytes fr = read_hex(kGolden[i % 4]);
+    const Bytes fr = read_hex(kGolden[i % kNumGolden]);
     out.insert(out.end(), fr.begin(), fr.end());
   }
   return out;
@@ -286,7 +489,7 @@ TEST(WireDecoder, FalseHeaderWithALongLengthLosesNoGoodFrame) {
       const auto good = oks(ev);
       ASSERT_EQ(good.size(), kFollow) << "len " << len;
       for (size_t i = 0; i < kFollow; ++i) {
-        EXPECT_EQ(good[i].payload, payload_of(read_hex(kGolden[i % 4]))) << "len " << len << " frame " << i;
+        EXPECT_EQ(good[i].payload, payload_of(read_hex(kGolden[i % kNumGolden]))) << "len " << len << " frame " << i;
       }
       EXPECT_EQ(f.stats().frames_ok, kFollow);
       EXPECT_EQ(f.stats().bytes_discarded, garbage) << "len " << len;
@@ -319,12 +522,12 @@ TEST(WireDecoder, EverySingleBitFlipLosesAtMostTheDamagedFrame) {
         stream.insert(stream.end(), follow.begin(), follow.end());
         const auto good = oks(f.push(stream));
         size_t expected = 1;
-        for (size_t i = 0; i < kFollow; ++i) expected += read_hex(kGolden[i % 4]).size() - 7 <= cap ? 1 : 0;
+        for (size_t i = 0; i < kFollow; ++i) expected += read_hex(kGolden[i % kNumGolden]).size() - 7 <= cap ? 1 : 0;
         ASSERT_EQ(good.size(), expected) << name << " bit " << bit << " cap " << cap;
         EXPECT_EQ(good[0].payload, payload_of(read_hex("error_nack")));
         for (size_t i = 1, k = 0; i < good.size(); ++i, ++k) {
-          while (read_hex(kGolden[k % 4]).size() - 7 > cap) ++k;
-          EXPECT_EQ(good[i].payload, payload_of(read_hex(kGolden[k % 4]))) << name << " bit " << bit;
+          while (read_hex(kGolden[k % kNumGolden]).size() - 7 > cap) ++k;
+          EXPECT_EQ(good[i].payload, payload_of(read_hex(kGolden[k % kNumGolden]))) << name << " bit " << bit;
         }
         expect_accounted(f, good, stream.size());
       }
@@ -439,13 +642,31 @@ TEST(WireDecoder, OversizeLengthsAreTooLongAndResync) {
 
 TEST(WireDecoder, BadVersionIsReported) {
   Bytes frame = read_hex("error_nack");
-  frame[2] = 2;
+  frame[2] = 3;
   Feeder f;
   const auto ev = f.push(frame);
   ASSERT_EQ(ev.size(), 1u);
   EXPECT_EQ(ev[0].status, BALLCHAIN_WIRE_BAD_VERSION);
   EXPECT_EQ(f.stats().frames_bad_version, 1u);
   EXPECT_EQ(f.stats().bytes_discarded, frame.size());
+}
+
+TEST(WireDecoder, AVersion1BoardsFramesAreBadVersionNotData) {
+  // Protocol 1's golden DATA and ERROR frames (11-byte samples), as a board
+  // with the old firmware sends them.
+  const Bytes v1_data = {0xba, 0x11, 0x01, 0x01, 0x35, 0x07, 0x00, 0x00, 0x00, 0x15, 0xcd, 0x5b, 0x07, 0x04, 0x0c,
+                         0x00, 0x22, 0x7c, 0x00, 0x64, 0x00, 0x38, 0xff, 0xe8, 0x03, 0x0d, 0x00, 0x22, 0x7c, 0x00,
+                         0x00, 0x80, 0xff, 0x7f, 0x00, 0x00, 0x0e, 0x01, 0x00, 0x7c, 0x00, 0x00, 0x00, 0x00, 0x00,
+                         0x00, 0x00, 0x0f, 0x00, 0x22, 0x7c, 0x3a, 0x01, 0x80, 0xff, 0x7f, 0x02, 0x40, 0x1f, 0xd9};
+  const Bytes v1_error = {0xba, 0x11, 0x01, 0x03, 0x0c, 0x2a, 0x00, 0x00, 0x00, 0x40,
+                          0x4b, 0x4c, 0x00, 0x0e, 0x01, 0x02, 0x03, 0x02, 0xd2};
+  Feeder f;
+  Bytes stream = v1_data;
+  stream.insert(stream.end(), v1_error.begin(), v1_error.end());
+  const auto ev = f.push(stream);
+  EXPECT_TRUE(oks(ev).empty());
+  EXPECT_EQ(f.stats().frames_bad_version, 2u);
+  EXPECT_EQ(f.stats().frames_ok, 0u);
 }
 
 TEST(WireDecoder, BadCrcIsReportedAndCounted) {

@@ -1,11 +1,14 @@
 #pragma once
 // FrameStream: bytes from the sensor board in, typed frames out.
 //
-// Wraps the shared wire decoder (ballchain_wire.h, docs/protocol.md): one byte
-// at a time, no allocation, CRC checked, resynchronising after garbage. On a
-// DATA frame it converts every sensor's counts to tesla with the settings the
-// frame carries (GAIN_SEL, RES, HALLCONF), unwraps the board's 32-bit clock
-// and counts sequence gaps. Statistics are 64-bit and only grow.
+// Wraps the shared wire decoder (ballchain_wire.h, docs/protocol.md, protocol
+// version 2): one byte at a time, no allocation, CRC checked, resynchronising
+// after garbage. On a DATA frame it converts every sensor's counts to tesla
+// with the settings the sample carries (GAIN_SEL, RES, HALLCONF), refuses
+// saturated samples (the board's status 6, or a raw word at the limit of its
+// RES: the host checks too), unwraps the board's 32-bit clock (the frame's
+// close time and every sample's end of conversion) and counts sequence gaps.
+// Statistics are 64-bit and only grow.
 //
 // Not thread-safe; one reader thread. push() is O(1) and never throws.
 
@@ -17,8 +20,13 @@
 namespace ballchain::io {
 
 /// raw_field_t.sensor_status value when the host cannot convert the counts
-/// (a HALLCONF other than 0xC). 0..4 are the board's codes.
+/// (a HALLCONF other than 0xC). 0..4, 6 and 7 are the board's codes.
 inline constexpr std::int8_t kSensorUnsupportedSettings = 5;
+/// An axis at the limit of its counts (BALLCHAIN_SENSOR_SATURATED): set by the
+/// board, or by the host when a raw word hits ballchain_wire_raw_saturated().
+inline constexpr std::int8_t kSensorSaturated = BALLCHAIN_SENSOR_SATURATED;
+/// The board had no finished conversion of this sensor for the frame.
+inline constexpr std::int8_t kSensorNoSample = BALLCHAIN_SENSOR_NO_SAMPLE;
 inline constexpr int kMaxSensors = BALLCHAIN_WIRE_MAX_SENSORS;
 
 /// One data frame, converted: what raw_field_t carries, plus the host's
@@ -26,7 +34,9 @@ inline constexpr int kMaxSensors = BALLCHAIN_WIRE_MAX_SENSORS;
 struct RawField {
   std::int64_t host_utime = 0;   ///< wall clock at the frame's last byte, us since the epoch
   std::int64_t arrival_ns = 0;   ///< steady clock at the frame's last byte, ns (latency origin)
-  std::int64_t board_utime = 0;  ///< board micros(), unwrapped across its 32-bit wrap, us
+  /// Board micros() when the board closed the frame (after its last read),
+  /// unwrapped across its 32-bit wrap, us; restarts with the board.
+  std::int64_t board_utime = 0;
   std::uint32_t seq = 0;
   int num_sensors = 0;
   /// Sensor j's field in its own frame, tesla, board gain applied; NaN when
@@ -34,6 +44,13 @@ struct RawField {
   std::array<std::array<double, 3>, kMaxSensors> field_T{};
   std::array<std::int8_t, kMaxSensors> sensor_status{};
   std::array<std::uint8_t, kMaxSensors> address{};
+  /// Board clock at the end of sensor j's conversion, unwrapped like
+  /// board_utime (same clock and epoch), us. For a sample without a
+  /// conversion (board status 1..4 or 7) it is board_utime.
+  std::array<std::int64_t, kMaxSensors> sample_utime{};
+  /// The OSR and DIG_FILT of sensor j's conversion (register 0x02).
+  std::array<std::uint8_t, kMaxSensors> osr{};
+  std::array<std::uint8_t, kMaxSensors> dig_filt{};
 };
 
 struct StreamStats {
@@ -49,7 +66,12 @@ struct StreamStats {
   std::uint64_t frames_dropped = 0;     ///< data frames missing by sequence gaps
   std::uint64_t bytes_discarded = 0;    ///< bytes not part of a good frame
   std::uint64_t board_resets = 0;       ///< sequence went backwards (board restarted)
-  std::uint64_t sensor_errors = 0;      ///< sensor samples with a non-zero status
+  /// Sensor samples with a non-zero status other than saturated (missing,
+  /// bus, device, config error, unsupported settings, no sample).
+  std::uint64_t sensor_errors = 0;
+  /// Sensor samples refused as saturated (status 6: flagged by the board, or
+  /// a raw word at its RES's limit); never used as a reading.
+  std::uint64_t samples_saturated = 0;
   /// All frames the decoder rejected (what status_t.frames_bad_crc reports).
   std::uint64_t frames_rejected() const { return frames_bad_crc + frames_too_long + frames_bad_version; }
 };
@@ -75,12 +97,19 @@ class FrameStream {
   /// Feeds one received byte; the times are those of its arrival.
   StreamEvent push(std::uint8_t byte, std::int64_t host_utime, std::int64_t arrival_ns);
 
-  /// A new connection: the decoder resynchronises and sequence tracking
-  /// restarts (a gap across a reconnect is not counted). Statistics are kept.
+  /// A new connection: the decoder resynchronises, sequence tracking restarts
+  /// (a gap across a reconnect is not counted) and the last INFO is
+  /// forgotten. Statistics are kept.
   void restart();
 
   const RawField& data() const { return data_; }
+  /// The last INFO frame (firmware, settings in force per sensor).
   const ballchain_wire_info_t& info() const { return info_; }
+  /// True once an INFO frame arrived since construction or restart().
+  bool have_info() const { return have_info_; }
+  /// The settings in force of the sensor at `address` per the last INFO
+  /// (address set to it), or false when no INFO lists it.
+  bool info_settings(std::uint8_t address, ballchain_wire_settings_t* settings) const;
   const ballchain_wire_error_t& error() const { return error_; }
   /// Version byte of the last rejected header (for "board speaks protocol N").
   std::uint8_t last_bad_version() const { return last_bad_version_; }
@@ -96,6 +125,7 @@ class FrameStream {
   ballchain_wire_data_t wire_data_{};
   RawField data_;
   ballchain_wire_info_t info_{};
+  bool have_info_ = false;
   ballchain_wire_error_t error_{};
   StreamStats stats_;
   bool have_seq_ = false;

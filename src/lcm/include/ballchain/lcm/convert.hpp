@@ -37,7 +37,8 @@ std::int64_t steady_ns();
 
 /// A decoded data frame as a raw_field_t.
 raw_field_t to_message(const io::RawField& field);
-/// An estimate as a shape_t (utime and seq of its field sample).
+/// An estimate as a shape_t: utime is when its field was measured (host
+/// epoch, us), seq the frame's, latency_us from utime to publication.
 shape_t to_message(const ShapeEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
 /// The ground-truth shape_t of gamma from the model (covariance, cost and
 /// latency, chi and iterations 0; status 0).

@@ -1,5 +1,5 @@
 #pragma once
-// Server: the engine of the ballchain_server daemon (DESIGN.md section 6).
+// Server: the engine of the ballchain_server daemon (docs/host.md).
 //
 //   serial device --reader thread--> FrameStream --ring--> worker thread
 //                                                          track() -> SHAPE
@@ -14,6 +14,17 @@
 // ring is full the reader overwrites the oldest entry (counted as dropped).
 // Unplug: the reader closes the port, reports device_connected = false and
 // reopens it every reconnect_interval_ms until it is back.
+//
+// Time: the board's clock is mapped to the host's with the running minimum
+// of (host arrival - board frame close) over a connection (io::BoardClock;
+// reset at reconnect and board reset). shape_t.utime is the host-epoch time
+// of the mean end of conversion of the samples used; latency_us and the
+// latency figures run from there to publication.
+//
+// Settings: when the setup names sensor settings, the reader sends
+// CMD_SET_SETTINGS with the board's first frame after connecting and after a
+// board reset, checks the INFO that answers (or an ERROR BAD_SETTINGS), says
+// on stderr which sensor differs and how, and retries a few times.
 //
 // Problems go to stderr, one line each, rate-limited per kind. Depends on
 // ballchain::core, ballchain::io and LCM.
@@ -49,6 +60,9 @@ struct ServerTotals {
   std::uint64_t frames_ok = 0, frames_rejected = 0, frames_dropped = 0, bytes_discarded = 0;
   std::uint64_t sequence_gaps = 0, host_queue_drops = 0, estimates = 0, skipped = 0, reconnects = 0;
   std::uint64_t raw_published = 0, estimates_converged = 0, estimates_not_converged = 0;
+  std::uint64_t samples_saturated = 0;  ///< sensor samples refused as saturated (status 6)
+  /// Measurement (mean end of conversion of the samples used, board clock
+  /// mapped to host time) to the return of the SHAPE publish call.
   double latency_p50_us = 0, latency_p99_us = 0, latency_max_us = 0;
 };
 
