@@ -66,6 +66,18 @@ struct SimSensor {
   }
 };
 
+// The settings fields of a DATA sample or an INFO sensor entry (same names).
+template <typename WireSensor>
+void put_settings(WireSensor& s, const SimSensor& x) {
+  s.gain_sel = x.gain_sel;
+  s.hallconf = x.hallconf;
+  s.res_x = x.res[0];
+  s.res_y = x.res[1];
+  s.res_z = x.res[2];
+  s.osr = x.osr;
+  s.dig_filt = x.dig_filt;
+}
+
 /// A pty whose master this process writes; the slave is held open too, so
 /// its settings (raw) stay and a reader may come and go.
 struct Pty {
@@ -292,13 +304,7 @@ int main(int argc, char** argv) {
       const SimSensor& x = sensors[j];
       s.address = x.address;
       s.status = BALLCHAIN_SENSOR_OK;
-      s.gain_sel = x.gain_sel;
-      s.hallconf = x.hallconf;
-      s.res_x = x.res[0];
-      s.res_y = x.res[1];
-      s.res_z = x.res[2];
-      s.osr = x.osr;
-      s.dig_filt = x.dig_filt;
+      put_settings(s, x);
       s.period_us = static_cast<std::uint16_t>(std::min(65535, x.period_us()));
       longest_us = std::max(longest_us, x.period_us());
     }
@@ -407,13 +413,7 @@ int main(int argc, char** argv) {
         const SimSensor& x = sensors[j];
         s.address = x.address;
         s.mlx_status = 0x22;
-        s.gain_sel = x.gain_sel;
-        s.hallconf = x.hallconf;
-        s.res_x = x.res[0];
-        s.res_y = x.res[1];
-        s.res_z = x.res[2];
-        s.osr = x.osr;
-        s.dig_filt = x.dig_filt;
+        put_settings(s, x);
         s.sample_utime = data.board_utime - static_cast<std::uint32_t>(read_step_us * (m - j));
         bool saturated = false;
         std::uint16_t* raw[3] = {&s.raw_x, &s.raw_y, &s.raw_z};

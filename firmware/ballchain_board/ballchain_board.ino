@@ -174,6 +174,18 @@ uint8_t error_code_of(mlx90393::Result r) {
   }
 }
 
+// The settings fields of a DATA sample or an INFO sensor entry (same names).
+template <typename WireSensor>
+void fill_settings(WireSensor& s, const mlx90393::Settings& set) {
+  s.gain_sel = set.gain_sel;
+  s.hallconf = set.hallconf;
+  s.res_x = set.res_x;
+  s.res_y = set.res_y;
+  s.res_z = set.res_z;
+  s.osr = set.osr;
+  s.dig_filt = set.dig_filt;
+}
+
 void send_error(uint8_t address, uint8_t code, uint8_t detail, uint8_t failures) {
   ballchain_wire_error_t e;
   e.seq = seq;
@@ -205,13 +217,7 @@ void send_info() {
     ballchain_wire_info_sensor_t& o = info.sensors[i];
     o.address = kAddresses[i];
     o.status = st.phase == Phase::kLive ? static_cast<uint8_t>(BALLCHAIN_SENSOR_OK) : st.status;
-    o.gain_sel = s.gain_sel;
-    o.hallconf = s.hallconf;
-    o.res_x = s.res_x;
-    o.res_y = s.res_y;
-    o.res_z = s.res_z;
-    o.osr = s.osr;
-    o.dig_filt = s.dig_filt;
+    fill_settings(o, s);
     // The wire fields are 16 bits: longer periods are sent as 65535.
     const uint16_t period = st.period_us > 0xFFFFu ? 0xFFFFu : static_cast<uint16_t>(st.period_us);
     o.period_us = period;
@@ -306,16 +312,6 @@ void configure_and_start(uint8_t i) {
     return;
   }
   arm(i);
-}
-
-void fill_settings(ballchain_wire_sample_t& s, const mlx90393::Settings& set) {
-  s.gain_sel = set.gain_sel;
-  s.hallconf = set.hallconf;
-  s.res_x = set.res_x;
-  s.res_y = set.res_y;
-  s.res_z = set.res_z;
-  s.osr = set.osr;
-  s.dig_filt = set.dig_filt;
 }
 
 // Stores a result in sensor i's slot of the open frame (the newest wins).
