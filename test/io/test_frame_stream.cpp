@@ -312,6 +312,28 @@ TEST(BoardClock, RunningMinimumOfArrivalMinusCloseMapsBoardToHost) {
   EXPECT_EQ(c.offset_us(), 2000900);
 }
 
+// A board clock running 0.2 % slow (host - board grows 2 ms a second), with
+// delays of 100..400 us: after two windows the mapping is within the
+// smallest delay plus one window's drift of the truth, not seconds behind.
+TEST(BoardClock, FollowsABoardClockThatDrifts) {
+  ballchain::io::BoardClock c;
+  std::mt19937 rng(3);
+  std::uniform_int_distribution<int> delay(100, 400);
+  const std::int64_t host0 = 5000000;
+  std::int64_t worst_late = 0;
+  for (std::int64_t board = 0; board < 10000000; board += 2000) {  // 10 s at 500 frames/s
+    const std::int64_t truth = host0 + board + board / 500;        // host time of this board instant
+    c.observe(truth + delay(rng), board);
+    if (board > 2 * ballchain::io::BoardClock::kWindow_us) {
+      const std::int64_t err = truth - c.to_host_us(board);  // > 0: the mapping lags
+      worst_late = std::max(worst_late, err);
+      EXPECT_LT(err, 2 * ballchain::io::BoardClock::kWindow_us / 500 + 10) << board;
+      EXPECT_GT(err, -450) << board;  // never later than the largest delay
+    }
+  }
+  EXPECT_GT(worst_late, 0);
+}
+
 TEST(FrameStream, UnsupportedHallconfGivesStatusFiveAndNaN) {
   ballchain_wire_data_t d{};
   d.num_sensors = 1;

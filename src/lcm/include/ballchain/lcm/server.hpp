@@ -15,9 +15,9 @@
 // Unplug: the reader closes the port, reports device_connected = false and
 // reopens it every reconnect_interval_ms until it is back.
 //
-// Time: the board's clock is mapped to the host's with the running minimum
-// of (host arrival - board frame close) over a connection (io::BoardClock;
-// reset at reconnect and board reset). shape_t.utime is the host-epoch time
+// Time: the board's clock is mapped to the host's with the minimum of (host
+// arrival - board frame close) over the last 1-2 s of board time
+// (io::BoardClock: follows drift; reset at reconnect and board reset). shape_t.utime is the host-epoch time
 // of the mean end of conversion of the samples used; latency_us and the
 // latency figures run from there to publication.
 //
