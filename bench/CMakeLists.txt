@@ -9,3 +9,4 @@ endfunction()
 
 ballchain_benchmark(bench_field_model)
 ballchain_benchmark(bench_estimator)
+ballchain_benchmark(bench_filter)

@@ -1,0 +1,1019 @@
+#pragma once
+// ShapeFilter: temporal estimation of the chain's shape from a stream of
+// field samples, beating the single-frame noise floor. docs/filter.md.
+//
+// State x = (gamma (2), gamma_rate (2)). Process (dt from the samples'
+// times), white acceleration of spectral density a (rad^2/s^3) per axis:
+//
+//   x_k = F x_{k-1} + w,  F = [I dt I; 0 I],
+//   Q = a [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I].
+//
+// Measurement: z = q_meas - offsets on the used channels, z = q(gamma) + v,
+// v ~ N(0, s diag(sigma_i^2)): sigma per channel from the MLX90393
+// datasheet for each sensor's setting (sensor_noise.hpp) or given, s an
+// online noise scale (>= 1). Update: iterated EKF, Gauss-Newton on the MAP
+// cost with the model's analytic Jacobian, in information form (every solve
+// is 4 x 4), linearised at one point shared by the modes.
+//
+// Adaptive intensity (default): an IMM of three models: hold (gamma a slow
+// random walk, rate zero: a held shape averages down), slow and fast
+// (constant velocity, low and high a: a quick move does not lag), with
+// Markov switching; the output is the moment-matched mixture.
+// adaptive = false: one constant-velocity model of intensity accel_psd.
+//
+// Robustness: NaN / infinite, saturated and masked channels are left out of
+// that step; a frame whose innovation fails a chi-square gate (dof = the
+// channels used; the smallest NIS over the modes) is rejected, counted and
+// the prediction returned; divergence (several consecutive rejections, or
+// a running NIS / dof far out while a cold start disagrees) and time gaps
+// re-initialise from ShapeEstimator::estimate on the frame, and the
+// estimate says so. |gamma| <= pi always holds.
+//
+// Real-time contract: update() never allocates (members sized at
+// construction; test_shape_filter_no_malloc counts malloc in Release).
+// Not thread-safe: one filter per stream.
+//
+// Offline: rts_smooth() runs a Rauch-Tung-Striebel smoother over the
+// filter's records (last_record() after each update); filter_and_smooth()
+// does both passes over a recording. These allocate.
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "ballchain/chain_kinematics.hpp"
+#include "ballchain/field_model.hpp"
+#include "ballchain/sensor_noise.hpp"
+#include "ballchain/setup.hpp"
+#include "ballchain/shape_estimator.hpp"
+
+namespace ballchain {
+
+struct FilterOptions {
+  /// Noise standard deviation per channel, tesla (3m entries, sensor-major
+  /// x, y, z). Empty: from each sensor's `settings` in the setup
+  /// (sensor_noise_T(gain_sel, osr, dig_filt)), else the firmware default
+  /// GAIN_SEL 7, OSR 0, DIG_FILT 2: 3.04 / 4.63 uT.
+  Eigen::VectorXd sigma_T;
+  /// Model error added in quadrature to every channel's sigma, tesla
+  /// (calibration residual of a real rig; 0 for the true model).
+  double model_sigma_T = 0.0;
+  /// Scale the noise variance by an online estimate (running mean of
+  /// NIS / dof over noise_scale_window_s, each frame's value clipped at the
+  /// gate), within [min_noise_scale, max_noise_scale]: a rig noisier than
+  /// its sigma (model error, a worse setting) widens the covariance and the
+  /// gate instead of gating every other frame. With the datasheet sigma on
+  /// the true model it stays at 1.
+  bool adapt_noise_scale = true;
+  double noise_scale_window_s = 2.0;
+  double min_noise_scale = 1.0;
+  double max_noise_scale = 100.0;
+
+  /// IMM of a hold, a slow and a fast model (true), or one constant-velocity
+  /// model of intensity accel_psd (false).
+  bool adaptive = true;
+  /// White-acceleration spectral density of the single model, rad^2/s^3.
+  double accel_psd = 30.0;
+  /// Hold model: gamma a random walk of this spectral density (rad^2/s),
+  /// its rate zero within hold_rate_sigma_rad_s.
+  double hold_psd = 1e-6;
+  double hold_rate_sigma_rad_s = 0.01;
+  /// Slow and fast models: constant velocity, white acceleration, rad^2/s^3.
+  double slow_accel_psd = 0.3;
+  double fast_accel_psd = 300.0;
+  /// IMM switching: mean time in each mode before leaving it (to either of
+  /// the other two, equally), s.
+  double mean_hold_s = 3.0;
+  double mean_slow_s = 1.0;
+  double mean_fast_s = 0.3;
+  /// Prior standard deviation of each gamma_rate component at a
+  /// (re)initialisation, rad/s (the modes start equally likely).
+  double initial_rate_sigma_rad_s = 3.0;
+
+  /// Iterated EKF: at most this many linearisations per frame (one point
+  /// shared by the modes: the combined estimate); stop when the estimate
+  /// moves less than step_tolerance_rad from the last linearisation point.
+  int max_iterations = 4;
+  double step_tolerance_rad = 1e-5;
+
+  /// Innovation gate: reject a frame whose NIS exceeds the chi-square
+  /// quantile of (channels used) dof at 1 - gate_tail_probability
+  /// (gate_innovations = false: accept every frame).
+  bool gate_innovations = true;
+  double gate_tail_probability = 1e-6;
+  /// Divergence: this many consecutive rejections re-initialise (cold start).
+  int divergence_rejections = 4;
+  /// Divergence: while the running mean of NIS / dof (time constant
+  /// nis_window_s; a gated frame counts at the gate) is above this ratio, a
+  /// cold start runs at most once per nis_window_s; it re-initialises when
+  /// its gamma is outside the filter's (chi-square, 2 dof, at the gate's tail
+  /// probability on the sum of both covariances).
+  double divergence_nis_ratio = 2.0;
+  double nis_window_s = 0.1;
+  /// A time step above this (or a negative one) re-initialises, s.
+  double max_gap_s = 0.25;
+};
+
+enum class FilterStatus : std::int8_t {
+  /// The frame updated the filter.
+  kUpdated = 0,
+  /// The frame failed the innovation gate: rejected, counted; the estimate
+  /// is the prediction.
+  kGated = 1,
+  /// Fewer than kMinUsableChannels usable channels: the estimate is the
+  /// prediction (or nothing, before the first estimate).
+  kPredicted = 2,
+  /// Initialised from a cold start on this frame (the first usable frame).
+  kInitialised = 3,
+  /// Re-initialised from a cold start on this frame (see FilterReinitCause).
+  kReinitialised = 4,
+  /// No estimate yet (the first frames had too few channels).
+  kNotInitialised = 5,
+};
+
+enum class FilterReinitCause : std::int8_t {
+  kNone = 0,
+  kFirstFrame = 1,
+  kConsecutiveRejections = 2,  ///< options.divergence_rejections in a row
+  kNisHigh = 3,                ///< running NIS / dof high and the cold start disagreed
+  kTimeGap = 4,                ///< dt > max_gap_s or dt < 0
+  kReset = 5,                  ///< reset() was called
+};
+
+const char* to_string(FilterStatus status);
+const char* to_string(FilterReinitCause cause);
+
+/// One filter step, ShapeEstimate-compatible.
+struct FilterEstimate {
+  /// gamma, phi, psi, tip, balls, gamma_cov, tip_cov_m2 (the filter's
+  /// posterior), cost / residual_rms_T / chi at the last linearisation
+  /// point (within step_tolerance_rad of the estimate),
+  /// channels used and dropped, iterations (IEKF linearisations, all
+  /// models). status: kConverged / kIterationLimit for an update,
+  /// kInvalidInput when the frame was not used (gated, too few channels),
+  /// kLostTrackRecovered on a re-initialisation; cold_start (and ambiguous,
+  /// runner_up) on a (re)initialisation. noise_T: RMS of the used channels'
+  /// sigma, noise scale included.
+  ShapeEstimate shape;
+  Eigen::Vector2d gamma_rate = Eigen::Vector2d::Zero();  ///< rad/s
+  Eigen::Matrix2d gamma_rate_cov = Eigen::Matrix2d::Zero();  ///< (rad/s)^2
+  Eigen::Matrix4d state_cov = Eigen::Matrix4d::Zero();   ///< of (gamma, gamma_rate)
+  FilterStatus status = FilterStatus::kNotInitialised;
+  FilterReinitCause reinit_cause = FilterReinitCause::kNone;
+  bool gated = false;          ///< this frame failed the innovation gate
+  bool reinitialised = false;  ///< this frame (re)initialised the filter
+  /// Normalised innovation squared at the prior (smallest over the models),
+  /// its dof (= channels used) and the gate it was held against.
+  double nis = 0.0;
+  int nis_dof = 0;
+  double gate = 0.0;
+  /// Running mean of NIS / dof over nis_window_s (1 when consistent).
+  double nis_ratio_mean = 1.0;
+  /// Noise variance scale in use (options.adapt_noise_scale), 1 = sigma_T.
+  double noise_scale = 1.0;
+  /// Posterior probabilities of the IMM's hold, slow and fast models
+  /// ((1, 0, 0) with adaptive = false: the one model).
+  Eigen::Vector3d mode_probability = Eigen::Vector3d(1.0, 0.0, 0.0);
+  double t_s = 0.0, dt_s = 0.0;
+  /// Channels left out because the caller's mask said so (bit i, first 64).
+  std::uint64_t excluded = 0;
+  /// Totals since construction.
+  std::uint64_t frames = 0, gated_frames = 0, reinitialisations = 0;
+};
+
+/// What the smoother needs of one step: the posterior, the prediction it
+/// was updated from, and the prediction's cross-covariance with the previous
+/// posterior (moment-matched over the IMM's modes), and whether it links to
+/// the previous step.
+struct FilterStepRecord {
+  double t_s = 0.0, dt_s = 0.0;
+  Eigen::Vector4d x = Eigen::Vector4d::Zero();       ///< posterior (gamma, gamma_rate)
+  Eigen::Matrix4d P = Eigen::Matrix4d::Zero();
+  Eigen::Vector4d x_pred = Eigen::Vector4d::Zero();  ///< prediction from the previous record
+  Eigen::Matrix4d P_pred = Eigen::Matrix4d::Zero();
+  Eigen::Matrix4d cross = Eigen::Matrix4d::Zero();   ///< Cov(x_prev, x_pred)
+  bool valid = false;    ///< an estimate exists (false before initialisation)
+  bool restart = false;  ///< (re)initialised here: no link to the previous step
+  FilterStatus status = FilterStatus::kNotInitialised;
+};
+
+namespace detail {
+
+/// Regularised upper incomplete gamma Q(a, x) (series / continued fraction).
+inline double gamma_q(double a, double x) {
+  if (x <= 0.0) return 1.0;
+  const double log_prefix = -x + a * std::log(x) - std::lgamma(a);
+  if (x < a + 1.0) {
+    double term = 1.0 / a, sum = term;
+    for (int n = 1; n < 1000; ++n) {
+      term *= x / (a + n);
+      sum += term;
+      if (std::abs(term) < std::abs(sum) * 1e-16) break;
+    }
+    return 1.0 - sum * std::exp(log_prefix);
+  }
+  const double tiny = 1e-300;
+  double b = x + 1.0 - a, c = 1.0 / tiny, d = 1.0 / b, h = d;
+  for (int i = 1; i < 1000; ++i) {
+    const double an = -i * (i - a);
+    b += 2.0;
+    d = an * d + b;
+    if (std::abs(d) < tiny) d = tiny;
+    c = b + an / c;
+    if (std::abs(c) < tiny) c = tiny;
+    d = 1.0 / d;
+    const double delta = d * c;
+    h *= delta;
+    if (std::abs(delta - 1.0) < 1e-16) break;
+  }
+  return std::exp(log_prefix) * h;
+}
+
+/// x with P(chi^2_dof > x) = tail (bisection; start-up only).
+inline double chi_square_quantile_upper(int dof, double tail) {
+  if (dof <= 0) return 0.0;
+  double lo = 0.0, hi = 10.0 * dof + 200.0;
+  while (gamma_q(0.5 * dof, 0.5 * hi) > tail && hi < 1e7) hi *= 2.0;
+  for (int i = 0; i < 200; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (gamma_q(0.5 * dof, 0.5 * mid) > tail ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+inline Eigen::Matrix4d transition(double dt) {
+  Eigen::Matrix4d F = Eigen::Matrix4d::Identity();
+  F(0, 2) = F(1, 3) = dt;
+  return F;
+}
+
+inline Eigen::Matrix4d white_acceleration_noise(double psd, double dt) {
+  Eigen::Matrix4d Q = Eigen::Matrix4d::Zero();
+  const double q11 = psd * dt * dt * dt / 3.0, q12 = psd * dt * dt / 2.0, q22 = psd * dt;
+  Q(0, 0) = Q(1, 1) = q11;
+  Q(0, 2) = Q(2, 0) = Q(1, 3) = Q(3, 1) = q12;
+  Q(2, 2) = Q(3, 3) = q22;
+  return Q;
+}
+
+}  // namespace detail
+
+/// Per-channel sigma for a setup: each sensor's settings (or the firmware
+/// default) through sensor_noise_T; (x, y, z) = (xy, xy, z).
+inline Eigen::VectorXd channel_sigma_T(const Setup& setup) {
+  Eigen::VectorXd sigma(setup.num_channels());
+  for (int j = 0; j < setup.num_sensors(); ++j) {
+    SensorNoise n = default_sensor_noise_T();
+    if (setup.sensors[j].settings) {
+      const SensorSettings& s = *setup.sensors[j].settings;
+      n = sensor_noise_T(s.gain_sel, s.osr, s.dig_filt);
+    }
+    sigma.segment<3>(3 * j) = Eigen::Vector3d(n.sigma_xy_T, n.sigma_xy_T, n.sigma_z_T);
+  }
+  return sigma;
+}
+
+template <int kNumChannels = Eigen::Dynamic>
+class ShapeFilter {
+ public:
+  using Channels = Eigen::Matrix<double, kNumChannels, 1>;
+  using State = Eigen::Vector4d;
+  using StateCov = Eigen::Matrix4d;
+  static constexpr int kMaxModes = 3;
+
+  /// Throws std::invalid_argument for a channel-count mismatch or options
+  /// out of range (start-up only).
+  explicit ShapeFilter(const Setup& setup, const FilterOptions& options = FilterOptions());
+
+  /// One sample (sensor frames, tesla, raw: offsets are subtracted here) at
+  /// time t_s (seconds, any origin, increasing). Bit i of exclude_mask
+  /// leaves channel i out of this step (as a NaN does). Never allocates.
+  [[nodiscard]] FilterEstimate update(const Channels& q_meas_T, double t_s, std::uint64_t exclude_mask = 0);
+  /// Forget the state: the next update() cold-starts (cause kReset).
+  void reset() {
+    if (initialised_) pending_cause_ = FilterReinitCause::kReset;
+    initialised_ = false;
+  }
+
+  /// The step the last update() made, for rts_smooth().
+  const FilterStepRecord& last_record() const { return record_; }
+  const FieldModel& model() const { return estimator_.model(); }
+  const FilterOptions& options() const { return options_; }
+  /// Per-channel sigma in use (model_sigma_T included), tesla.
+  const Channels& sigma_T() const { return sigma_T_; }
+  int num_channels() const { return num_channels_; }
+  int num_modes() const { return num_modes_; }
+  /// The gate for `dof` channels (chi-square quantile).
+  double gate(int dof) const { return gate_[std::max(0, std::min(dof, num_channels_))]; }
+
+ private:
+  struct Mode {
+    State x = State::Zero();
+    StateCov P = StateCov::Identity();
+    double probability = 1.0;
+    bool hold = false;      // rate held at zero, gamma a random walk
+    double psd = 0.0;       // hold: rad^2/s of gamma; otherwise rad^2/s^3 of the acceleration
+    double sojourn_s = 1.0;
+  };
+
+  int prepare(const Channels& q_meas_T, std::uint64_t exclude_mask, FilterEstimate& out);
+  // q(gamma), J at gamma; A = J^T W J, b = J^T W (z - q), rr = |z - q|_W^2.
+  void linearise(const Eigen::Vector2d& gamma, Eigen::Matrix2d& A, Eigen::Vector2d& b, double& rr);
+  void predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
+                    StateCov& F) const;
+  void constrain(State& x, const StateCov& P) const;
+  bool reinitialise(FilterReinitCause cause, FilterEstimate& out);
+  void combine(State& x, StateCov& P) const;
+  void fill_shape(const State& x, const StateCov& P, FilterEstimate& out);
+  void fill_residual(FilterEstimate& out, const Eigen::Matrix2d& A);
+  void mode_probabilities(FilterEstimate& out) const;
+  void update_noise_scale(double nis, int dof, double dt);
+  bool check_consistency(double dt, int used, const State& x, const StateCov& P, FilterEstimate& out);
+
+  ShapeEstimator<kNumChannels> estimator_;
+  FilterOptions options_;
+  int num_channels_;
+  int num_modes_;
+  Channels offset_T_, range_T_, sigma_T_;
+  std::vector<double> gate_;  // gate_[dof], sized at construction
+
+  // Per-call scratch.
+  Channels z_T_, weight_, q_model_T_, q_cold_T_;
+  Eigen::Matrix<double, kNumChannels, 2> J_q_gamma_;
+
+  Mode modes_[kMaxModes];
+  bool initialised_ = false;
+  FilterReinitCause pending_cause_ = FilterReinitCause::kFirstFrame;
+  double t_prev_s_ = 0.0;
+  int consecutive_rejections_ = 0;
+  double nis_ratio_mean_ = 1.0;
+  double time_since_init_s_ = 0.0;
+  double time_since_check_s_ = 0.0;
+  double agreement_gate_ = 0.0;  // chi-square, 2 dof, at the gate's tail
+  std::uint64_t frames_ = 0, gated_frames_ = 0, reinitialisations_ = 0;
+  double noise_scale_ = 1.0;         // variance multiplier in use
+  double noise_ratio_mean_ = 1.0;    // running mean of the unscaled NIS / dof
+  std::uint64_t noise_samples_ = 0;
+  FilterStepRecord record_;
+};
+
+// ---------------------------------------------------------------------------
+// Offline smoothing (allocates)
+
+/// Rauch-Tung-Striebel smoother over a run's records (in time order): each
+/// smoothed estimate uses every frame of its segment (a segment ends at a
+/// re-initialisation). Returns one FilterEstimate per record: state, shape
+/// (tip, balls, covariances recomputed from the smoothed state with
+/// `model`), status of the record's step; records before the first
+/// estimate come back kNotInitialised. With the IMM, the step between
+/// records is the moment-matched Gaussian of the mixture (exact mean and
+/// covariance of the prediction and its cross-covariance; the smoother
+/// then treats it as Gaussian).
+std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std::vector<FilterStepRecord>& records);
+
+/// Filters a recording (frames q_T[k] at times t_s[k]) and smooths it.
+/// `filtered`, when given, receives the filter's estimates.
+template <int N>
+std::vector<FilterEstimate> filter_and_smooth(const Setup& setup, const std::vector<Eigen::Matrix<double, N, 1>>& q_T,
+                                              const std::vector<double>& t_s,
+                                              const FilterOptions& options = FilterOptions(),
+                                              std::vector<FilterEstimate>* filtered = nullptr) {
+  if (q_T.size() != t_s.size()) throw std::invalid_argument("filter_and_smooth: frames and times differ in number");
+  ShapeFilter<N> filter(setup, options);
+  std::vector<FilterStepRecord> records;
+  records.reserve(q_T.size());
+  if (filtered != nullptr) {
+    filtered->clear();
+    filtered->reserve(q_T.size());
+  }
+  for (std::size_t k = 0; k < q_T.size(); ++k) {
+    const FilterEstimate e = filter.update(q_T[k], t_s[k]);
+    records.push_back(filter.last_record());
+    if (filtered != nullptr) filtered->push_back(e);
+  }
+  return rts_smooth(filter.model(), records);
+}
+
+// ---------------------------------------------------------------------------
+// Implementation
+
+inline const char* to_string(FilterStatus status) {
+  switch (status) {
+    case FilterStatus::kUpdated: return "updated";
+    case FilterStatus::kGated: return "gated";
+    case FilterStatus::kPredicted: return "predicted";
+    case FilterStatus::kInitialised: return "initialised";
+    case FilterStatus::kReinitialised: return "reinitialised";
+    case FilterStatus::kNotInitialised: return "not_initialised";
+  }
+  return "unknown";
+}
+
+inline const char* to_string(FilterReinitCause cause) {
+  switch (cause) {
+    case FilterReinitCause::kNone: return "none";
+    case FilterReinitCause::kFirstFrame: return "first_frame";
+    case FilterReinitCause::kConsecutiveRejections: return "consecutive_rejections";
+    case FilterReinitCause::kNisHigh: return "nis_high";
+    case FilterReinitCause::kTimeGap: return "time_gap";
+    case FilterReinitCause::kReset: return "reset";
+  }
+  return "unknown";
+}
+
+template <int N>
+ShapeFilter<N>::ShapeFilter(const Setup& setup, const FilterOptions& options)
+    : estimator_(setup), options_(options), num_channels_(setup.num_channels()) {
+  const int n = num_channels_;
+  if (N != Eigen::Dynamic && N != n) {
+    throw std::invalid_argument("ShapeFilter<" + std::to_string(N) + ">: the setup has " + std::to_string(n) +
+                                " channels");
+  }
+  const FilterOptions& o = options_;
+  const bool models_ok = o.adaptive ? (o.hold_psd > 0.0 && o.hold_rate_sigma_rad_s > 0.0 && o.slow_accel_psd > 0.0 &&
+                                       o.fast_accel_psd > 0.0 && o.mean_hold_s > 0.0 && o.mean_slow_s > 0.0 &&
+                                       o.mean_fast_s > 0.0)
+                                    : o.accel_psd > 0.0;
+  if (!models_ok || !(o.initial_rate_sigma_rad_s > 0.0) || o.max_iterations < 1 || !(o.step_tolerance_rad > 0.0) ||
+      !(o.gate_tail_probability > 0.0 && o.gate_tail_probability < 1.0) || o.divergence_rejections < 1 ||
+      !(o.divergence_nis_ratio > 1.0) || !(o.nis_window_s > 0.0) || !(o.max_gap_s > 0.0) || !(o.model_sigma_T >= 0.0) ||
+      !(o.noise_scale_window_s > 0.0) || !(o.min_noise_scale > 0.0) || !(o.max_noise_scale >= o.min_noise_scale)) {
+    throw std::invalid_argument("filter options out of range (see include/ballchain/shape_filter.hpp)");
+  }
+  const Eigen::VectorXd sigma = o.sigma_T.size() == 0 ? channel_sigma_T(setup) : o.sigma_T;
+  if (sigma.size() != n || !(sigma.array() > 0.0).all() || !sigma.allFinite()) {
+    throw std::invalid_argument("filter sigma_T: need " + std::to_string(n) + " positive entries");
+  }
+  sigma_T_ = (sigma.array().square() + o.model_sigma_T * o.model_sigma_T).sqrt().matrix();
+  offset_T_.resize(n);
+  range_T_.resize(n);
+  for (int j = 0; j < setup.num_sensors(); ++j) {
+    offset_T_.template segment<3>(3 * j) = setup.sensors[j].offset_T;
+    range_T_.template segment<3>(3 * j).setConstant(setup.sensors[j].range_T);
+  }
+  gate_.resize(static_cast<std::size_t>(n) + 1);
+  for (int k = 0; k <= n; ++k) {
+    gate_[k] = o.gate_innovations ? detail::chi_square_quantile_upper(k, o.gate_tail_probability)
+                                  : std::numeric_limits<double>::infinity();
+  }
+  agreement_gate_ = detail::chi_square_quantile_upper(2, o.gate_tail_probability);
+  z_T_.resize(n);
+  weight_.resize(n);
+  q_model_T_.resize(n);
+  q_cold_T_.resize(n);
+  J_q_gamma_.resize(n, 2);
+  noise_scale_ = noise_ratio_mean_ = o.adapt_noise_scale ? o.min_noise_scale : 1.0;
+  if (o.adaptive) {
+    num_modes_ = 3;
+    modes_[0].hold = true;
+    modes_[0].psd = o.hold_psd;
+    modes_[0].sojourn_s = o.mean_hold_s;
+    modes_[1].psd = o.slow_accel_psd;
+    modes_[1].sojourn_s = o.mean_slow_s;
+    modes_[2].psd = o.fast_accel_psd;
+    modes_[2].sojourn_s = o.mean_fast_s;
+  } else {
+    num_modes_ = 1;
+    modes_[0].psd = o.accel_psd;
+  }
+}
+
+template <int N>
+int ShapeFilter<N>::prepare(const Channels& q_meas_T, std::uint64_t exclude_mask, FilterEstimate& out) {
+  ShapeEstimate& s = out.shape;
+  s.dropped_not_finite = s.dropped_saturated = 0;
+  out.excluded = 0;
+  int used = 0;
+  for (int i = 0; i < num_channels_; ++i) {
+    const double raw = q_meas_T[i];
+    const std::uint64_t bit = i < 64 ? (std::uint64_t{1} << i) : 0;
+    bool ok = true;
+    if (!std::isfinite(raw)) {
+      s.dropped_not_finite |= bit;
+      ok = false;
+    } else if (std::abs(raw) >= range_T_[i]) {
+      s.dropped_saturated |= bit;
+      ok = false;
+    } else if ((exclude_mask & bit) != 0) {
+      out.excluded |= bit;
+      ok = false;
+    }
+    weight_[i] = ok ? 1.0 / (noise_scale_ * sigma_T_[i] * sigma_T_[i]) : 0.0;
+    z_T_[i] = ok ? raw - offset_T_[i] : 0.0;
+    // The cold start sees the same channels (NaN for a left-out one).
+    q_cold_T_[i] = ok ? raw : std::numeric_limits<double>::quiet_NaN();
+    used += ok ? 1 : 0;
+  }
+  s.channels_used = used;
+  return used;
+}
+
+template <int N>
+void ShapeFilter<N>::linearise(const Eigen::Vector2d& gamma, Eigen::Matrix2d& A, Eigen::Vector2d& b, double& rr) {
+  model().evaluate(gamma, q_model_T_, &J_q_gamma_);
+  A.setZero();
+  b.setZero();
+  rr = 0.0;
+  for (int i = 0; i < num_channels_; ++i) {  // rank-1 sums: no temporaries
+    const double w = weight_[i];
+    if (w == 0.0) continue;
+    const double r = z_T_[i] - q_model_T_[i];
+    const Eigen::Vector2d Ji = J_q_gamma_.row(i).transpose();
+    A.noalias() += w * Ji * Ji.transpose();
+    b += (w * r) * Ji;
+    rr += w * r * r;
+  }
+}
+
+template <int N>
+void ShapeFilter<N>::predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
+                                  StateCov& F) const {
+  if (m.hold) {
+    // gamma_k = gamma_{k-1} + w (random walk), gamma_rate_k ~ N(0, s^2).
+    F.setZero();
+    F.template topLeftCorner<2, 2>().setIdentity();
+    x = F * x0;
+    P.setZero();
+    P.template topLeftCorner<2, 2>() = P0.template topLeftCorner<2, 2>() + Eigen::Matrix2d::Identity() * (m.psd * dt);
+    P.template bottomRightCorner<2, 2>() =
+        Eigen::Matrix2d::Identity() * (options_.hold_rate_sigma_rad_s * options_.hold_rate_sigma_rad_s);
+  } else {
+    F = detail::transition(dt);
+    x = F * x0;
+    P = F * P0 * F.transpose() + detail::white_acceleration_noise(m.psd, dt);
+  }
+}
+
+template <int N>
+void ShapeFilter<N>::constrain(State& x, const StateCov& P) const {
+  const double rho = x.template head<2>().norm();
+  if (rho <= kPi) return;
+  // Project onto the linearised bound n^T gamma = pi in the P metric (so the
+  // correlated rate moves with it), then onto the circle; an outward rate
+  // is removed (the chain cannot bend further).
+  const Eigen::Vector2d n = x.template head<2>() / rho;
+  State d = State::Zero();
+  d.template head<2>() = n;
+  const State Pd = P * d;
+  const double dPd = d.dot(Pd);
+  if (dPd > 0.0) x -= Pd * ((rho - kPi) / dPd);
+  const double r2 = x.template head<2>().norm();
+  if (r2 > 0.0) x.template head<2>() *= kPi / r2;
+  const Eigen::Vector2d n2 = x.template head<2>().normalized();
+  const double outward = n2.dot(x.template tail<2>());
+  if (outward > 0.0) x.template tail<2>() -= outward * n2;
+}
+
+template <int N>
+void ShapeFilter<N>::combine(State& x, StateCov& P) const {
+  x.setZero();
+  for (int j = 0; j < num_modes_; ++j) x += modes_[j].probability * modes_[j].x;
+  P.setZero();
+  for (int j = 0; j < num_modes_; ++j) {
+    const State d = modes_[j].x - x;
+    P.noalias() += modes_[j].probability * (modes_[j].P + d * d.transpose());
+  }
+  // A convex combination of points in the disk is in the disk; guard rounding.
+  const double rho = x.template head<2>().norm();
+  if (rho > kPi) x.template head<2>() *= kPi / rho;
+}
+
+template <int N>
+void ShapeFilter<N>::mode_probabilities(FilterEstimate& out) const {
+  out.mode_probability.setZero();
+  for (int j = 0; j < num_modes_; ++j) out.mode_probability[j] = modes_[j].probability;
+}
+
+template <int N>
+void ShapeFilter<N>::fill_shape(const State& x, const StateCov& P, FilterEstimate& out) {
+  ShapeEstimate& s = out.shape;
+  s.gamma = x.template head<2>();
+  s.phi_rad = phi_from_gamma(s.gamma);
+  s.psi_rad = psi_from_gamma(s.gamma);
+  Eigen::Matrix<double, 3, 2> J_tip;
+  model().ball_positions_m(s.gamma, s.ball_m, &J_tip);
+  s.tip_m = s.ball_m.col(model().num_balls() - 1);
+  s.gamma_cov = P.template topLeftCorner<2, 2>();
+  s.tip_cov_m2 = J_tip * s.gamma_cov * J_tip.transpose();
+  out.gamma_rate = x.template tail<2>();
+  out.gamma_rate_cov = P.template bottomRightCorner<2, 2>();
+  out.state_cov = P;
+  mode_probabilities(out);
+}
+
+// Residual report from the last linearisation (q_model_T_, A).
+template <int N>
+void ShapeFilter<N>::fill_residual(FilterEstimate& out, const Eigen::Matrix2d& A) {
+  ShapeEstimate& s = out.shape;
+  if (s.channels_used <= 0) return;
+  double ss = 0.0, sigma2 = 0.0;
+  for (int i = 0; i < num_channels_; ++i) {
+    if (weight_[i] == 0.0) continue;
+    const double r = q_model_T_[i] - z_T_[i];
+    ss += r * r;
+    sigma2 += noise_scale_ * sigma_T_[i] * sigma_T_[i];
+  }
+  s.cost = 0.5 * ss / (kDefaultGainScale_T * kDefaultGainScale_T);
+  s.residual_rms_T = std::sqrt(ss / s.channels_used);
+  s.noise_T = std::sqrt(sigma2 / s.channels_used);
+  s.chi = detail::reciprocal_condition(A);  // of W^(1/2) J
+}
+
+template <int N>
+void ShapeFilter<N>::update_noise_scale(double nis, int dof, double dt) {
+  if (!options_.adapt_noise_scale || dof <= 0 || !std::isfinite(nis)) return;
+  // NIS under the scaled noise, back to the unscaled ratio; one frame counts
+  // at most as much as a frame at the gate (an outlier barely moves it).
+  const double sample = noise_scale_ * std::min(nis, gate(dof)) / dof;
+  ++noise_samples_;
+  const double a = std::max(1.0 - std::exp(-std::max(dt, 0.0) / options_.noise_scale_window_s),
+                            1.0 / static_cast<double>(noise_samples_));
+  noise_ratio_mean_ += a * (sample - noise_ratio_mean_);
+  noise_scale_ = std::min(options_.max_noise_scale, std::max(options_.min_noise_scale, noise_ratio_mean_));
+}
+
+template <int N>
+bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) {
+  const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
+  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure) return false;
+  // Prior of gamma: this frame's information at the cold start's solution,
+  // with the filter's per-channel weights.
+  Eigen::Matrix2d A;
+  Eigen::Vector2d b;
+  double rr = 0.0;
+  linearise(cold.gamma, A, b, rr);
+  Eigen::Matrix2d P_gamma = A.inverse();
+  if (!P_gamma.allFinite() || detail::reciprocal_condition(A) < 1e-9) {
+    P_gamma = Eigen::Matrix2d::Identity() * 0.25;  // unobservable here: a wide prior
+  }
+  State x = State::Zero();
+  x.template head<2>() = cold.gamma;
+  StateCov P = StateCov::Zero();
+  P.template topLeftCorner<2, 2>() = P_gamma;
+  P.template bottomRightCorner<2, 2>() =
+      Eigen::Matrix2d::Identity() * options_.initial_rate_sigma_rad_s * options_.initial_rate_sigma_rad_s;
+  for (int j = 0; j < num_modes_; ++j) {
+    modes_[j].x = x;
+    modes_[j].P = P;
+    modes_[j].probability = 1.0 / num_modes_;
+  }
+  const bool first = cause == FilterReinitCause::kFirstFrame;
+  initialised_ = true;
+  consecutive_rejections_ = 0;
+  nis_ratio_mean_ = 1.0;
+  time_since_init_s_ = 0.0;
+  time_since_check_s_ = 0.0;
+  ++reinitialisations_;
+  // Keep the cold start's report (status, ambiguity, iterations), with the
+  // filter's drops, covariance and residual.
+  const std::uint64_t not_finite = out.shape.dropped_not_finite, saturated = out.shape.dropped_saturated;
+  const int used = out.shape.channels_used;
+  out.shape = cold;
+  out.shape.dropped_not_finite = not_finite;
+  out.shape.dropped_saturated = saturated;
+  out.shape.channels_used = used;
+  out.shape.cold_start = true;
+  if (!first) out.shape.status = EstimateStatus::kLostTrackRecovered;
+  out.status = first ? FilterStatus::kInitialised : FilterStatus::kReinitialised;
+  out.reinit_cause = cause;
+  out.reinitialised = true;
+  fill_shape(x, P, out);
+  fill_residual(out, A);
+  record_.t_s = out.t_s;
+  record_.dt_s = out.dt_s;
+  record_.x = record_.x_pred = x;
+  record_.P = record_.P_pred = P;
+  record_.cross.setZero();
+  record_.valid = true;
+  record_.restart = true;
+  record_.status = out.status;
+  return true;
+}
+
+template <int N>
+FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std::uint64_t exclude_mask) {
+  FilterEstimate out;
+  ++frames_;
+  out.t_s = t_s;
+  const int used = prepare(q_meas_T, exclude_mask, out);
+  out.nis_dof = used;
+  out.gate = gate(used);
+  auto finish = [&]() -> FilterEstimate& {
+    out.frames = frames_;
+    out.gated_frames = gated_frames_;
+    out.reinitialisations = reinitialisations_;
+    out.nis_ratio_mean = nis_ratio_mean_;
+    out.noise_scale = noise_scale_;
+    return out;
+  };
+  double dt = t_s - t_prev_s_;
+  const bool gap = initialised_ && !(dt >= 0.0 && dt <= options_.max_gap_s);
+  if (!initialised_ || gap) {
+    out.dt_s = initialised_ ? dt : 0.0;
+    const FilterReinitCause cause = gap ? FilterReinitCause::kTimeGap : pending_cause_;
+    if (used >= kMinUsableChannels && reinitialise(cause, out)) {
+      t_prev_s_ = t_s;
+      return finish();
+    }
+    if (!initialised_) {
+      out.status = FilterStatus::kNotInitialised;
+      out.shape.status = EstimateStatus::kInvalidInput;
+      record_ = FilterStepRecord();
+      record_.t_s = t_s;
+      record_.restart = true;
+      return finish();
+    }
+    // A gap with too few channels to start again: predict over it.
+    dt = std::max(0.0, std::min(dt, options_.max_gap_s));
+  }
+  out.dt_s = dt;
+  t_prev_s_ = t_s;
+  time_since_init_s_ += dt;
+
+  // IMM mixing (c_j: predicted mode probabilities, mu_i|j: mixing weights),
+  // then each model's prediction; with it the moment-matched prediction and
+  // its cross-covariance with the last posterior, for the smoother.
+  double c[kMaxModes] = {1.0, 0.0, 0.0};
+  State x_pred[kMaxModes];
+  StateCov P_pred[kMaxModes];
+  State x_prev;
+  StateCov P_prev;
+  combine(x_prev, P_prev);
+  {
+    double pi_[kMaxModes][kMaxModes];
+    for (int i = 0; i < num_modes_; ++i) {
+      const double leave = num_modes_ > 1 ? 1.0 - std::exp(-dt / modes_[i].sojourn_s) : 0.0;
+      for (int j = 0; j < num_modes_; ++j) pi_[i][j] = i == j ? 1.0 - leave : leave / (num_modes_ - 1);
+    }
+    for (int j = 0; j < num_modes_; ++j) {
+      c[j] = 0.0;
+      for (int i = 0; i < num_modes_; ++i) c[j] += pi_[i][j] * modes_[i].probability;
+    }
+    record_.x_pred.setZero();
+    record_.P_pred.setZero();
+    record_.cross.setZero();
+    State x0[kMaxModes];
+    StateCov P0[kMaxModes], F[kMaxModes];
+    for (int j = 0; j < num_modes_; ++j) {
+      x0[j].setZero();
+      double mu[kMaxModes];
+      for (int i = 0; i < num_modes_; ++i) {
+        mu[i] = c[j] > 0.0 ? pi_[i][j] * modes_[i].probability / c[j] : 1.0 / num_modes_;
+        x0[j] += mu[i] * modes_[i].x;
+      }
+      P0[j].setZero();
+      for (int i = 0; i < num_modes_; ++i) {
+        const State d = modes_[i].x - x0[j];
+        P0[j].noalias() += mu[i] * (modes_[i].P + d * d.transpose());
+      }
+      predict_mode(modes_[j], dt, x0[j], P0[j], x_pred[j], P_pred[j], F[j]);
+      record_.x_pred += c[j] * x_pred[j];
+    }
+    for (int j = 0; j < num_modes_; ++j) {
+      const State d = x_pred[j] - record_.x_pred;
+      record_.P_pred.noalias() += c[j] * (P_pred[j] + d * d.transpose());
+      record_.cross.noalias() += c[j] * (P0[j] * F[j].transpose() + (x0[j] - x_prev) * d.transpose());
+    }
+  }
+  record_.t_s = t_s;
+  record_.dt_s = dt;
+  record_.valid = true;
+  record_.restart = false;
+
+  State x;
+  StateCov P;
+  auto coast = [&](FilterStatus status) {
+    for (int j = 0; j < num_modes_; ++j) {
+      modes_[j].x = x_pred[j];
+      modes_[j].P = P_pred[j];
+      modes_[j].probability = c[j];
+    }
+    combine(x, P);
+    out.status = status;
+    out.shape.status = EstimateStatus::kInvalidInput;
+    fill_shape(x, P, out);
+    record_.x = x;
+    record_.P = P;
+    record_.status = status;
+  };
+
+  if (used < kMinUsableChannels) {
+    coast(FilterStatus::kPredicted);
+    return finish();
+  }
+
+  // Iterated update. Every linearisation is at one point shared by the
+  // modes (first the combined prediction, then the combined estimate):
+  // their priors lie within a fraction of a noise width of each other, far
+  // inside the model's linear range. For mode j with prior (x_j, P_j),
+  // Y_j = P_j^-1, and the model linearised at gamma_l,
+  //   nu_j = z - q(gamma_l) - J (gamma_j - gamma_l),  beta_j = J^T W nu_j,
+  //   Info_j = Y_j + [J^T W J, 0; 0, 0],  x_j+ = x_j + Info_j^-1 [beta_j; 0],
+  //   P_j+ = Info_j^-1,  NIS_j = nu_j^T W nu_j - beta_j^T (Info_j^-1 [beta_j; 0])_gamma
+  // (the Woodbury form of nu^T S^-1 nu), log det S_j - log det R =
+  // log det Info_j + log det P_j (determinant lemma): 4 x 4 algebra only.
+  StateCov Y[kMaxModes];
+  double log_det_P[kMaxModes];
+  bool prior_ok = true;
+  for (int j = 0; j < num_modes_; ++j) {
+    const Eigen::LLT<StateCov> llt(P_pred[j]);
+    prior_ok = prior_ok && llt.info() == Eigen::Success;
+    Y[j] = llt.solve(StateCov::Identity());
+    log_det_P[j] = 0.0;
+    for (int k = 0; k < 4; ++k) log_det_P[j] += 2.0 * std::log(llt.matrixL()(k, k));
+  }
+  Eigen::Vector2d gamma_lin = record_.x_pred.template head<2>();
+  double nis[kMaxModes], log_det_ratio[kMaxModes];
+  State x_post[kMaxModes];
+  StateCov P_post[kMaxModes];
+  Eigen::Matrix2d A;
+  Eigen::Vector2d b;
+  double rr = 0.0;
+  bool converged = false, finite = prior_ok;
+  int iterations = 0;
+  double post_prob[kMaxModes];
+  for (int j = 0; j < num_modes_; ++j) post_prob[j] = c[j];
+  while (finite && iterations < options_.max_iterations) {
+    linearise(gamma_lin, A, b, rr);
+    ++iterations;
+    Eigen::Vector2d gamma_new = Eigen::Vector2d::Zero();
+    for (int j = 0; j < num_modes_ && finite; ++j) {
+      const Eigen::Vector2d delta = x_pred[j].template head<2>() - gamma_lin;
+      const Eigen::Vector2d beta = b - A * delta;
+      StateCov info = Y[j];
+      info.template topLeftCorner<2, 2>() += A;
+      const Eigen::LLT<StateCov> llt(info);
+      if (llt.info() != Eigen::Success) {
+        finite = false;
+        break;
+      }
+      State rhs = State::Zero();
+      rhs.template head<2>() = beta;
+      const State step = llt.solve(rhs);
+      x_post[j] = x_pred[j] + step;
+      P_post[j] = llt.solve(StateCov::Identity());
+      if (iterations == 1) {
+        const double nu_w_nu = rr - 2.0 * b.dot(delta) + delta.dot(A * delta);
+        nis[j] = nu_w_nu - beta.dot(step.template head<2>());
+        double log_det_info = 0.0;
+        for (int k = 0; k < 4; ++k) log_det_info += 2.0 * std::log(llt.matrixL()(k, k));
+        log_det_ratio[j] = log_det_info + log_det_P[j];
+      }
+      finite = finite && x_post[j].allFinite() && std::isfinite(nis[j]);
+    }
+    if (!finite) break;
+    if (iterations == 1) {
+      // Gate on the innovation at the prior (the smaller NIS over the modes).
+      double nis_min = std::numeric_limits<double>::infinity();
+      for (int j = 0; j < num_modes_; ++j) nis_min = std::min(nis_min, nis[j]);
+      out.nis = nis_min;
+      if (!(nis_min <= out.gate)) break;
+      // Mode probabilities from the likelihoods at the prior.
+      if (num_modes_ > 1) {
+        double log_l[kMaxModes], best = -std::numeric_limits<double>::infinity();
+        for (int j = 0; j < num_modes_; ++j) {
+          log_l[j] = std::log(std::max(c[j], 1e-300)) - 0.5 * (nis[j] + log_det_ratio[j]);
+          best = std::max(best, log_l[j]);
+        }
+        double total = 0.0;
+        for (int j = 0; j < num_modes_; ++j) total += std::exp(log_l[j] - best);
+        for (int j = 0; j < num_modes_; ++j) {
+          // A floor keeps every model alive to be switched back to.
+          post_prob[j] = std::max(1e-9, std::exp(log_l[j] - best) / total);
+        }
+      } else {
+        post_prob[0] = 1.0;
+      }
+    }
+    for (int j = 0; j < num_modes_; ++j) gamma_new += post_prob[j] * x_post[j].template head<2>();
+    const double moved = (gamma_new - gamma_lin).norm();
+    gamma_lin = gamma_new;
+    if (moved < options_.step_tolerance_rad) {
+      converged = true;
+      break;
+    }
+  }
+  out.shape.iterations = iterations;
+  if (!finite || !(out.nis <= out.gate)) {
+    if (!finite) out.nis = std::numeric_limits<double>::infinity();
+    update_noise_scale(out.nis, used, dt);
+    ++gated_frames_;
+    ++consecutive_rejections_;
+    out.gated = true;
+    if (consecutive_rejections_ >= options_.divergence_rejections &&
+        reinitialise(FilterReinitCause::kConsecutiveRejections, out)) {
+      out.gated = true;
+      return finish();
+    }
+    coast(FilterStatus::kGated);
+    fill_residual(out, A);
+    check_consistency(dt, used, x, P, out);
+    return finish();
+  }
+  consecutive_rejections_ = 0;
+  for (int j = 0; j < num_modes_; ++j) {
+    constrain(x_post[j], P_post[j]);
+    modes_[j].x = x_post[j];
+    modes_[j].P = 0.5 * (P_post[j] + P_post[j].transpose());
+    modes_[j].probability = post_prob[j];
+  }
+  combine(x, P);
+  out.status = FilterStatus::kUpdated;
+  fill_shape(x, P, out);
+  fill_residual(out, A);  // at the last linearisation point (within step_tolerance_rad)
+  out.shape.status = converged ? EstimateStatus::kConverged : EstimateStatus::kIterationLimit;
+  record_.x = x;
+  record_.P = P;
+  record_.status = out.status;
+
+  update_noise_scale(out.nis, used, dt);
+  check_consistency(dt, used, x, P, out);
+  return finish();
+}
+
+template <int N>
+bool ShapeFilter<N>::check_consistency(double dt, int used, const State& x, const StateCov& P, FilterEstimate& out) {
+  // Running mean of NIS / dof over nis_window_s, gated frames included at
+  // the gate. Persistently far out (a wrong basin whose misfit stays under
+  // the gate, or data the noise scale has not caught up with): at most once
+  // a window, ask the cold start; re-initialise only if it disagrees.
+  const double a = std::exp(-dt / options_.nis_window_s);
+  const double sample = std::min(out.nis, gate(used)) / std::max(1, used);
+  nis_ratio_mean_ = a * nis_ratio_mean_ + (1.0 - a) * sample;
+  time_since_check_s_ += dt;
+  if (!(nis_ratio_mean_ > options_.divergence_nis_ratio) || time_since_init_s_ <= options_.nis_window_s ||
+      time_since_check_s_ < options_.nis_window_s) {
+    return false;
+  }
+  time_since_check_s_ = 0.0;
+  const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
+  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure) return false;
+  const Eigen::Vector2d d = cold.gamma - x.template head<2>();
+  const Eigen::LDLT<Eigen::Matrix2d> S(P.template topLeftCorner<2, 2>() + cold.gamma_cov);
+  if (!(d.dot(S.solve(d)) > agreement_gate_)) return false;
+  const bool gated = out.gated;
+  const bool ok = reinitialise(FilterReinitCause::kNisHigh, out);
+  out.gated = gated;
+  return ok;
+}
+
+// ---------------------------------------------------------------------------
+
+inline std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std::vector<FilterStepRecord>& records) {
+  const std::size_t K = records.size();
+  std::vector<Eigen::Vector4d> xs(K);
+  std::vector<Eigen::Matrix4d> Ps(K);
+  for (std::size_t k = K; k-- > 0;) {
+    const FilterStepRecord& r = records[k];
+    xs[k] = r.x;
+    Ps[k] = r.P;
+    if (!r.valid || k + 1 == K) continue;
+    const FilterStepRecord& next = records[k + 1];
+    if (!next.valid || next.restart) continue;
+    // G = Cov(x_k, x_k+1 | Z_k) P_pred^-1 (P_pred symmetric: G^T = P_pred^-1 cross^T).
+    const Eigen::LDLT<Eigen::Matrix4d> ldlt(next.P_pred);
+    const Eigen::Matrix4d G = ldlt.solve(next.cross.transpose()).transpose();
+    if (!G.allFinite()) continue;
+    xs[k] = r.x + G * (xs[k + 1] - next.x_pred);
+    Ps[k] = r.P + G * (Ps[k + 1] - next.P_pred) * G.transpose();
+    Ps[k] = 0.5 * (Ps[k] + Ps[k].transpose());
+  }
+  std::vector<FilterEstimate> out(K);
+  for (std::size_t k = 0; k < K; ++k) {
+    FilterEstimate& e = out[k];
+    e.t_s = records[k].t_s;
+    e.dt_s = records[k].dt_s;
+    e.status = records[k].status;
+    e.reinitialised = records[k].restart && records[k].valid;
+    if (!records[k].valid) {
+      e.status = FilterStatus::kNotInitialised;
+      e.shape.status = EstimateStatus::kInvalidInput;
+      continue;
+    }
+    Eigen::Vector4d x = xs[k];
+    const double rho = x.head<2>().norm();
+    if (rho > kPi) x.head<2>() *= kPi / rho;
+    ShapeEstimate& s = e.shape;
+    s.status = EstimateStatus::kConverged;
+    s.gamma = x.head<2>();
+    s.phi_rad = phi_from_gamma(s.gamma);
+    s.psi_rad = psi_from_gamma(s.gamma);
+    Eigen::Matrix<double, 3, 2> J_tip;
+    model.ball_positions_m(s.gamma, s.ball_m, &J_tip);
+    s.tip_m = s.ball_m.col(model.num_balls() - 1);
+    s.gamma_cov = Ps[k].topLeftCorner<2, 2>();
+    s.tip_cov_m2 = J_tip * s.gamma_cov * J_tip.transpose();
+    e.gamma_rate = x.tail<2>();
+    e.gamma_rate_cov = Ps[k].bottomRightCorner<2, 2>();
+    e.state_cov = Ps[k];
+  }
+  return out;
+}
+
+}  // namespace ballchain
