@@ -40,6 +40,7 @@ ballchain_test(test_shape_filter)
 ballchain_test(test_shape_filter_no_malloc)
 if(TARGET ballchain_analyze)
   ballchain_test(test_analyze_cli CLI)
+  ballchain_test(test_analyze_filter_cli CLI)
 endif()
 
 # An outside project finds the installed package and links ballchain::core.

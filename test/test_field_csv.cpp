@@ -47,6 +47,32 @@ TEST(FieldCsv, RoundTripKeepsEveryBit) {
   EXPECT_EQ(back[2].field_T[1], 1.0 / 3.0);
 }
 
+TEST(FieldCsv, ATimeColumnIsReadWrittenAndMustIncrease) {
+  const std::string path = write_text("timed.csv", "t_s,phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T\n"
+                                                   "0.5,10,20,1e-6,2e-6,3e-6\n"
+                                                   "0.502,,,4e-6,nan,6e-6\n");
+  const std::vector<FieldSample> read = read_field_csv(path, 1);
+  ASSERT_EQ(read.size(), 2u);
+  EXPECT_EQ(*read[0].t_s, 0.5);
+  EXPECT_EQ(*read[0].phi_deg, 10.0);
+  EXPECT_EQ(*read[0].psi_deg, 20.0);
+  EXPECT_EQ(read[0].field_T[2], 3e-6);
+  EXPECT_EQ(*read[1].t_s, 0.502);
+  EXPECT_FALSE(read[1].labelled());
+  EXPECT_TRUE(std::isnan(read[1].field_T[1]));
+  const std::string again = ::testing::TempDir() + "/timed_again.csv";
+  write_field_csv(again, read, 1);
+  std::ifstream in(again);
+  std::string header;
+  std::getline(in, header);
+  EXPECT_EQ(header, "t_s,phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T");
+  EXPECT_EQ(*read_field_csv(again, 1)[1].t_s, 0.502);
+  expect_csv_error("t_s,phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T\n1,,,0,0,0\n1,,,0,0,0\n",
+                   "line 3: column t_s: not after the previous row's");
+  expect_csv_error("t_s,phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T\nnan,,,0,0,0\n", "line 2: column t_s: not finite");
+  expect_csv_error("t_s,phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T\n,,,0,0,0\n", "line 2: column t_s: not a number: ''");
+}
+
 TEST(FieldCsv, BadLinesNameFileAndLine) {
   const std::string header = "phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T\n";
   expect_csv_error(header + "0,0,1,2,3\n0,0,1,2\n", "line 3: expected 5 columns, got 4");
@@ -55,7 +81,7 @@ TEST(FieldCsv, BadLinesNameFileAndLine) {
   expect_csv_error(header + "0,,1,2,3\n", "line 2: give both phi_deg and psi_deg, or neither");
   expect_csv_error(header + "0,0,1,,3\n", "line 2: column s0_y_T: not a number: ''");
   expect_csv_error("phi_deg,psi_deg,s1_x_T,s0_y_T,s0_z_T\n",
-                   "line 1: header does not match the setup's 1 sensors: expected 'phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T'");
+                   "line 1: header does not match the setup's 1 sensors: expected 'phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T' (optionally with a first column t_s)");
   expect_csv_error("", "no header line (expected 'phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T')");
   EXPECT_THROW(read_field_csv("/no/such/file.csv", 1), FieldCsvError);
 }

@@ -1,11 +1,15 @@
-// `estimate`: the shape of every row of a field CSV (DESIGN.md sections 4, 7).
-// All rows are read and checked before the first estimate is printed.
+// `estimate`: the shape of every row of a field CSV (docs/analyses.md).
+// Per row (cold start, or --track), or the rows as consecutive frames through
+// the tracking filter (--filter) or the filter and its smoother (--smooth),
+// at the rows' t_s or at --rate-hz. All rows are read and checked before the
+// first estimate is printed.
 
 #include <iostream>
 
 #include "ballchain/field_csv.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/shape_estimator.hpp"
+#include "ballchain/shape_filter.hpp"
 #include "commands.hpp"
 #include "output.hpp"
 
@@ -27,36 +31,81 @@ nlohmann::ordered_json estimate_to_json(const ShapeEstimate& e) {
   return record;
 }
 
+namespace {
+
+// The rows' times: their t_s column, else row / rate_hz.
+std::vector<double> sample_times(const std::vector<FieldSample>& samples, double rate_hz) {
+  std::vector<double> t(samples.size());
+  for (std::size_t row = 0; row < samples.size(); ++row)
+    t[row] = samples[row].t_s ? *samples[row].t_s : static_cast<double>(row) / rate_hz;
+  return t;
+}
+
+nlohmann::ordered_json filter_to_json(const FilterEstimate& f) {
+  nlohmann::ordered_json record = estimate_to_json(f.shape);
+  record["gamma_rate"] = to_json(f.gamma_rate);
+  record["filter_status"] = to_string(f.status);
+  record["gated"] = f.gated;
+  return record;
+}
+
+}  // namespace
+
 void add_estimate_command(CLI::App& app, Runner& run) {
   struct Options {
     CommonOptions common;
     std::string data_path = "-";
-    bool track = false;
+    bool track = false, filter = false, smooth = false;
+    double rate_hz = 340.0;
   };
   auto options = std::make_shared<Options>();
-  CLI::App* sub = app.add_subcommand("estimate", "Estimate the shape of each row of a field CSV (cold start, or --track)");
+  CLI::App* sub = app.add_subcommand("estimate", "Estimate the shape of each row of a field CSV (cold start, --track, --filter or --smooth)");
   add_common_options(*sub, options->common);
-  sub->add_option("--data", options->data_path, "Field CSV (DESIGN.md section 4); '-' or absent reads stdin");
-  sub->add_flag("--track", options->track, "Warm-start each row from the previous one (a stream)");
+  sub->add_option("--data", options->data_path, "Field CSV (docs/setup.md, 'Field data'); '-' or absent reads stdin");
+  auto* track = sub->add_flag("--track", options->track, "Warm-start each row from the previous one (a stream)");
+  auto* filter = sub->add_flag("--filter", options->filter,
+                               "The rows are consecutive frames: the tracking filter (ShapeFilter), with the gamma rate");
+  auto* smooth = sub->add_flag("--smooth", options->smooth,
+                               "The rows are a recording: the filter, then its RTS smoother over all rows");
+  track->excludes(filter)->excludes(smooth);
+  filter->excludes(smooth);
+  sub->add_option("--rate-hz", options->rate_hz, "Frame rate for --filter/--smooth when the CSV has no t_s column")
+      ->check(CLI::PositiveNumber);
   sub->callback([options, &run] {
     run = [options] {
       const Setup setup = load_setup(options->common.setup_path);
       const std::vector<FieldSample> samples =
           options->data_path == "-" ? read_field_csv(std::cin, "stdin", setup.num_sensors())
                                     : read_field_csv(options->data_path, setup.num_sensors());
-      ShapeEstimator<> estimator(setup);
+      const FieldModel model(setup);
       RecordWriter writer(std::cout, options->common.csv);
+      auto write_row = [&](std::size_t row, nlohmann::ordered_json record, const Eigen::Vector3d& tip_m) {
+        nlohmann::ordered_json out;
+        out["row"] = row;
+        if (samples[row].t_s) out["t_s"] = *samples[row].t_s;
+        out.update(record);
+        if (samples[row].labelled()) {
+          const Eigen::Vector2d truth =
+              gamma_from_phi_psi(*samples[row].phi_deg * kPi / 180.0, *samples[row].psi_deg * kPi / 180.0);
+          out["tip_error_m"] = (tip_m - model.tip_m(truth)).norm();
+        }
+        writer.write(out);
+      };
+      if (options->filter || options->smooth) {
+        const std::vector<double> t = sample_times(samples, options->rate_hz);
+        std::vector<Eigen::VectorXd> q(samples.size());
+        for (std::size_t row = 0; row < samples.size(); ++row) q[row] = samples[row].field_T;
+        std::vector<FilterEstimate> filtered;
+        const std::vector<FilterEstimate> smoothed = filter_and_smooth<>(setup, q, t, FilterOptions(), &filtered);
+        const std::vector<FilterEstimate>& rows = options->smooth ? smoothed : filtered;
+        for (std::size_t row = 0; row < rows.size(); ++row) write_row(row, filter_to_json(rows[row]), rows[row].shape.tip_m);
+        return 0;
+      }
+      ShapeEstimator<> estimator(setup);
       for (std::size_t row = 0; row < samples.size(); ++row) {
         const FieldSample& sample = samples[row];
         const ShapeEstimate e = options->track ? estimator.track(sample.field_T) : estimator.estimate(sample.field_T);
-        nlohmann::ordered_json record;
-        record["row"] = row;
-        record.update(estimate_to_json(e));
-        if (sample.labelled()) {
-          const Eigen::Vector2d truth = gamma_from_phi_psi(*sample.phi_deg * kPi / 180.0, *sample.psi_deg * kPi / 180.0);
-          record["tip_error_m"] = (e.tip_m - estimator.model().tip_m(truth)).norm();
-        }
-        writer.write(record);
+        write_row(row, estimate_to_json(e), e.tip_m);
       }
       return 0;
     };

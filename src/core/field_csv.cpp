@@ -29,8 +29,8 @@ std::string trim(const std::string& s) {
 
 }  // namespace
 
-std::string field_csv_header(int num_sensors) {
-  std::string header = "phi_deg,psi_deg";
+std::string field_csv_header(int num_sensors, bool with_time) {
+  std::string header = with_time ? "t_s,phi_deg,psi_deg" : "phi_deg,psi_deg";
   for (int j = 0; j < num_sensors; ++j) {
     for (const char* axis : {"x", "y", "z"}) header += ",s" + std::to_string(j) + "_" + axis + "_T";
   }
@@ -44,13 +44,13 @@ std::vector<FieldSample> read_field_csv(const std::string& path, int num_sensors
 }
 
 std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& path, int num_sensors) {
-  const std::vector<std::string> columns = split(field_csv_header(num_sensors));
+  std::vector<std::string> columns;
   std::string line;
   int line_number = 0;
   auto fail = [&](const std::string& what) {
     throw FieldCsvError(path + ": line " + std::to_string(line_number) + ": " + what);
   };
-  bool header_seen = false;
+  bool header_seen = false, with_time = false;
   std::vector<FieldSample> samples;
   while (std::getline(file, line)) {
     ++line_number;
@@ -58,10 +58,12 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
     const std::vector<std::string> cells = split(line);
     if (!header_seen) {
       header_seen = true;
-      if (trim(line) != field_csv_header(num_sensors)) {
+      with_time = trim(line) == field_csv_header(num_sensors, true);
+      if (!with_time && trim(line) != field_csv_header(num_sensors)) {
         fail("header does not match the setup's " + std::to_string(num_sensors) + " sensors: expected '" +
-             field_csv_header(num_sensors) + "'");
+             field_csv_header(num_sensors) + "' (optionally with a first column t_s)");
       }
+      columns = split(field_csv_header(num_sensors, with_time));
       continue;
     }
     if (cells.size() != columns.size()) {
@@ -70,19 +72,28 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
     FieldSample sample;
     sample.line = line_number;
     sample.field_T.resize(3 * num_sensors);
+    const std::size_t first_field = with_time ? 3 : 2;
     for (std::size_t c = 0; c < cells.size(); ++c) {
       const std::string cell = trim(cells[c]);
-      if (c < 2 && cell.empty()) continue;
+      const bool label = c + 2 >= first_field && c < first_field;  // phi_deg, psi_deg
+      if (label && cell.empty()) continue;
       char* end = nullptr;
       errno = 0;
       const double value = std::strtod(cell.c_str(), &end);
       if (cell.empty() || end != cell.c_str() + cell.size() || errno == ERANGE) {
         fail("column " + columns[c] + ": not a number: '" + cell + "'");
       }
-      if (c < 2 && !std::isfinite(value)) fail("column " + columns[c] + ": not finite");
-      if (c == 0) sample.phi_deg = value;
-      else if (c == 1) sample.psi_deg = value;
-      else sample.field_T[static_cast<Eigen::Index>(c - 2)] = value;  // NaN allowed: a missing reading
+      if (c < first_field && !std::isfinite(value)) fail("column " + columns[c] + ": not finite");
+      if (with_time && c == 0) {
+        if (!samples.empty() && !(value > *samples.back().t_s)) fail("column t_s: not after the previous row's");
+        sample.t_s = value;
+      } else if (c + 2 == first_field) {
+        sample.phi_deg = value;
+      } else if (c + 1 == first_field) {
+        sample.psi_deg = value;
+      } else {
+        sample.field_T[static_cast<Eigen::Index>(c - first_field)] = value;  // NaN allowed: a missing reading
+      }
     }
     if (sample.phi_deg.has_value() != sample.psi_deg.has_value()) fail("give both phi_deg and psi_deg, or neither");
     samples.push_back(sample);
@@ -94,9 +105,12 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
 void write_field_csv(const std::string& path, const std::vector<FieldSample>& samples, int num_sensors) {
   std::ostringstream out;
   out.precision(17);
-  out << field_csv_header(num_sensors) << '\n';
+  const bool with_time = !samples.empty() && samples.front().t_s.has_value();
+  out << field_csv_header(num_sensors, with_time) << '\n';
   for (const FieldSample& s : samples) {
     if (s.field_T.size() != 3 * num_sensors) throw FieldCsvError(path + ": sample with wrong channel count");
+    if (s.t_s.has_value() != with_time) throw FieldCsvError(path + ": give every sample a time, or none");
+    if (with_time) out << *s.t_s << ',';
     if (s.labelled()) {
       out << *s.phi_deg << ',' << *s.psi_deg;
     } else {
