@@ -7,7 +7,7 @@
 #   scripts/demo.sh                          simulated board (forward model), 500 frames/s
 #   scripts/demo.sh --simavr                 the real firmware ELF in simavr (no truth shown)
 #   scripts/demo.sh --device /dev/ttyACM0    a real board (no truth shown)
-#   options: --setup FILE  --rate-hz R  --noise-uT S  --baud N  --duration-s S
+#   options: --setup FILE  --rate-hz R  --noise-uT S (default 3: the datasheet x, y noise)  --baud N  --duration-s S
 #            --host-network (use this machine's network instead of a private namespace)
 #
 # LCM traffic stays on this machine: as root (or with unprivileged user
@@ -19,7 +19,7 @@ cd "$(dirname "$0")/.."
 root=$(pwd)
 
 setup=calib/paper_config_I.yaml
-device="" simavr=0 rate_hz=500 noise_uT=1 baud=1000000 duration_s=0 host_network=0
+device="" simavr=0 rate_hz=500 noise_uT=3 baud=1000000 duration_s=0 host_network=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --device) device="$2"; shift 2 ;;
@@ -105,8 +105,10 @@ elif [ -z "$device" ]; then
   device="$work/board"
   what="ballchain_sim at $rate_hz frames/s, ${noise_uT} uT noise, on $(wait_for_pty "$work/board.out")"
 fi
+# SHAPE: the tracking filter; SHAPE_FRAME: the per-frame estimate beside it
+# (the monitor shows both errors).
 "$bin/apps/ballchain_server/ballchain_server" --setup "$setup" --device "$device" --baud "$baud" \
-  --lcm-url "$lcm_url" 2>"$work/server.err" &
+  --lcm-url "$lcm_url" --per-frame-channel 2>"$work/server.err" &
 pids+=($!)
 sleep 0.3
 if ! kill -0 "${pids[-1]}" 2>/dev/null; then

@@ -32,6 +32,14 @@ int main(int argc, char** argv) {
   app.add_option("--setup", setup_path, "setup file (YAML), e.g. calib/paper_config_I.yaml")->required();
   auto* device = app.add_option("--device", options.device, "serial device, e.g. /dev/ttyACM0 or a pty");
   app.add_option("--baud", options.baud, "baud rate (the firmware uses 1000000)")->capture_default_str();
+  std::string estimator = "filter";
+  app.add_option("--estimator", estimator,
+                 "what SHAPE carries: filter (the tracking filter on the samples' times, docs/filter.md) or frame "
+                 "(the per-frame estimate)")
+      ->check(CLI::IsMember({"filter", "frame"}))
+      ->capture_default_str();
+  app.add_flag("--per-frame-channel", options.per_frame_channel,
+               "with the filter, also publish the per-frame estimate on PREFIX + SHAPE_FRAME");
   app.add_option("--lcm-url", lcm_url, "LCM provider URL (default: LCM's, udpm://239.255.76.67:7667?ttl=0)");
   app.add_option("--channel-prefix", options.channel_prefix, "channel names are PREFIX + RAW, SHAPE, STATUS")
       ->capture_default_str();
@@ -58,6 +66,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "ballchain_server: %s (see --help)\n", e.what());
     return 2;
   }
+  options.estimator =
+      estimator == "frame" ? ballchain::lcm::EstimatorKind::kPerFrame : ballchain::lcm::EstimatorKind::kFilter;
   if (!ballchain::lcm::Channels::prefix_fits(options.channel_prefix)) {
     std::fprintf(stderr, "ballchain_server: --channel-prefix: at most %zu characters (LCM channel names are <= 63)\n",
                  ballchain::lcm::Channels::kMaxPrefixLength);

@@ -1,14 +1,18 @@
-// ballchain_monitor: the demo's live view. Subscribes to PREFIX SHAPE, TRUTH
-// and STATUS and prints, a few times a second, the newest estimate against
-// the truth of the same frame (when a simulated board publishes it): phi,
-// psi, tip, tip error in mm and % of the chain length, frame and estimate
-// rates, latency. Runs until SIGINT/SIGTERM (or --duration-s).
+// ballchain_monitor: the demo's live view. Subscribes to PREFIX SHAPE (the
+// filter's estimate by default), SHAPE_FRAME (the per-frame estimate, when
+// the server publishes it), TRUTH and STATUS and prints, a few times a
+// second, the newest estimate against the truth of the same frame (when a
+// simulated board publishes it): phi, psi, tip, tip error in mm and % of the
+// chain length (and the per-frame estimate's error beside it), frame and
+// estimate rates, latency. At the end, the error of each. Runs until
+// SIGINT/SIGTERM (or --duration-s).
 #include <CLI/CLI.hpp>
 #include <lcm/lcm-cpp.hpp>
 
 #include <atomic>
 #include <cmath>
 #include <csignal>
+#include <cstring>
 #include <cstdio>
 #include <map>
 #include <string>
@@ -22,26 +26,35 @@ std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop.store(true); }
 constexpr double kDeg = 180.0 / 3.14159265358979323846;
 
+// Tip error against the truth of the same frame, over the run.
+struct ErrorStats {
+  std::uint64_t count = 0, matched = 0;
+  double sum_err2_m2 = 0, max_err_m = 0, last_err_m = -1;
+};
+
 struct View {
   ballchain::shape_t shape;
   bool have_shape = false;
   std::map<std::int32_t, ballchain::shape_t> truth;  // recent truth by seq
   ballchain::status_t status;
   bool have_status = false;
-  std::uint64_t shapes = 0, matched = 0;
-  double sum_err2_m2 = 0, max_err_m = 0;
+  ErrorStats shape_err, frame_err;  // SHAPE, SHAPE_FRAME
 
   void on_shape(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) {
     shape = *m;
     have_shape = true;
-    ++shapes;
-    const auto it = truth.find(m->seq);
-    if (it != truth.end()) {
-      const double e = error_m(*m, it->second);
-      sum_err2_m2 += e * e;
-      max_err_m = std::max(max_err_m, e);
-      ++matched;
-    }
+    count(*m, shape_err);
+  }
+  void on_frame(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) { count(*m, frame_err); }
+  void count(const ballchain::shape_t& m, ErrorStats& s) const {
+    ++s.count;
+    const auto it = truth.find(m.seq);
+    if (it == truth.end()) return;
+    const double e = error_m(m, it->second);
+    s.sum_err2_m2 += e * e;
+    s.max_err_m = std::max(s.max_err_m, e);
+    s.last_err_m = e;
+    ++s.matched;
   }
   void on_truth(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) {
     truth[m->seq] = *m;
@@ -57,8 +70,19 @@ struct View {
   }
 };
 
-const char* status_name(int s) {
-  switch (s) {
+// The status column: the filter's status for a filter estimate.
+const char* status_name(const ballchain::shape_t& m) {
+  if (m.source == ballchain::lcm::kSourceFilter) {
+    switch (m.filter_status) {
+      case 0: return "filter: updated";
+      case 1: return "filter: gated";
+      case 2: return "filter: predicted";
+      case 3: return "filter: initialised";
+      case 4: return "filter: re-initialised";
+      default: return "filter: ?";
+    }
+  }
+  switch (m.status) {
     case 0: return "converged";
     case 1: return "iter-limit";
     case 2: return "invalid";
@@ -103,6 +127,7 @@ int main(int argc, char** argv) {
   View v;
   const ballchain::lcm::Channels ch(prefix);
   lcm.subscribe(ch.shape, &View::on_shape, &v);
+  lcm.subscribe(ch.shape_frame, &View::on_frame, &v);
   lcm.subscribe(ch.truth, &View::on_truth, &v);
   lcm.subscribe(ch.status, &View::on_status, &v);
   const std::int64_t start_ns = ballchain::lcm::steady_ns();
@@ -130,12 +155,16 @@ int main(int argc, char** argv) {
     ++lines;
     const ballchain::shape_t& s = v.shape;
     const auto it = v.truth.find(s.seq);
-    char phi[32], psi[32], err[32];
+    char phi[32], psi[32], err[48];
     if (it != v.truth.end()) {
       const double e = View::error_m(s, it->second);
       std::snprintf(phi, sizeof phi, "%7.1f %7.1f", s.phi_rad * kDeg, it->second.phi_rad * kDeg);
       std::snprintf(psi, sizeof psi, "%7.1f %7.1f", s.psi_rad * kDeg, it->second.psi_rad * kDeg);
       std::snprintf(err, sizeof err, "%6.2f (%5.2f%%)", 1e3 * e, 100 * e / length_m);
+      if (v.frame_err.last_err_m >= 0) {
+        const std::size_t n = std::strlen(err);
+        std::snprintf(err + n, sizeof err - n, " frame %.2f", 1e3 * v.frame_err.last_err_m);
+      }
     } else {
       std::snprintf(phi, sizeof phi, "%7.1f     n/a", s.phi_rad * kDeg);
       std::snprintf(psi, sizeof psi, "%7.1f     n/a", s.psi_rad * kDeg);
@@ -150,17 +179,21 @@ int main(int argc, char** argv) {
                 (now - start_ns) * 1e-9, phi, psi, 1e3 * s.tip_m[0], 1e3 * s.tip_m[1], 1e3 * s.tip_m[2], err,
                 v.have_status ? v.status.frame_rate_hz : 0.0, v.have_status ? v.status.estimate_rate_hz : 0.0,
                 v.have_status ? v.status.latency_p50_us : 0.0, v.have_status ? v.status.latency_max_us : 0.0,
-                status_name(s.status), v.have_status && !v.status.device_connected ? ", DEVICE DISCONNECTED" : "",
+                status_name(s), v.have_status && !v.status.device_connected ? ", DEVICE DISCONNECTED" : "",
                 saturated);
     std::fflush(stdout);
   }
-  if (v.matched > 0) {
-    const double rms = std::sqrt(v.sum_err2_m2 / v.matched);
-    std::printf("monitor: %llu estimates, %llu with truth: tip error rms %.2f mm (%.2f%% of L), max %.2f mm\n",
-                static_cast<unsigned long long>(v.shapes), static_cast<unsigned long long>(v.matched), 1e3 * rms,
-                100 * rms / length_m, 1e3 * v.max_err_m);
-  } else {
-    std::printf("monitor: %llu estimates\n", static_cast<unsigned long long>(v.shapes));
-  }
+  auto summary = [&](const char* what, const ErrorStats& e) {
+    if (e.matched > 0) {
+      const double rms = std::sqrt(e.sum_err2_m2 / e.matched);
+      std::printf("monitor: %s: %llu estimates, %llu with truth: tip error rms %.2f mm (%.2f%% of L), max %.2f mm\n",
+                  what, static_cast<unsigned long long>(e.count), static_cast<unsigned long long>(e.matched), 1e3 * rms,
+                  100 * rms / length_m, 1e3 * e.max_err_m);
+    } else {
+      std::printf("monitor: %s: %llu estimates\n", what, static_cast<unsigned long long>(e.count));
+    }
+  };
+  summary(v.shape.source == ballchain::lcm::kSourceFilter ? "filter (SHAPE)" : "SHAPE", v.shape_err);
+  if (v.frame_err.count > 0) summary("per-frame (SHAPE_FRAME)", v.frame_err);
   return 0;
 }

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
+#include "ballchain/shape_filter.hpp"
 
 namespace ballchain::lcm {
 
@@ -80,6 +81,18 @@ shape_t to_message(const ShapeEstimate& e, std::int64_t utime, std::int32_t seq,
   msg.iterations = static_cast<std::int16_t>(std::min(e.iterations, 32767));
   msg.status = static_cast<std::int8_t>(e.status);
   msg.latency_us = latency_us;
+  msg.source = kSourcePerFrame;
+  msg.filter_status = -1;
+  msg.gamma_rate[0] = msg.gamma_rate[1] = 0.0;
+  return msg;
+}
+
+shape_t to_message(const FilterEstimate& f, std::int64_t utime, std::int32_t seq, std::int32_t latency_us) {
+  shape_t msg = to_message(f.shape, utime, seq, latency_us);
+  msg.source = kSourceFilter;
+  msg.filter_status = static_cast<std::int8_t>(f.status);
+  msg.gamma_rate[0] = f.gamma_rate.x();
+  msg.gamma_rate[1] = f.gamma_rate.y();
   return msg;
 }
 
@@ -93,6 +106,7 @@ shape_t truth_message(const FieldModel& model, const Eigen::Vector2d& gamma, std
   model.ball_positions_m(gamma, e.ball_m);
   shape_t msg = to_message(e, utime, seq, 0);
   msg.iterations = 0;
+  msg.source = kSourceTruth;
   return msg;
 }
 

@@ -20,6 +20,7 @@
 #include "ballchain/io/serial_port.hpp"
 #include "ballchain/lcm/convert.hpp"
 #include "ballchain/shape_estimator.hpp"
+#include "ballchain/shape_filter.hpp"
 
 namespace ballchain::lcm {
 namespace {
@@ -70,26 +71,48 @@ struct EstimatorFrame {
   std::uint32_t seq = 0;
 };
 
-/// The estimator behind a virtual call: fixed size for four sensors.
+/// One estimator behind a virtual call (fixed size for four sensors): the
+/// per-frame estimator or the tracking filter, each giving a SHAPE message.
 struct AnyEstimator {
   virtual ~AnyEstimator() = default;
-  virtual ShapeEstimate track(const EstimatorFrame& frame) = 0;
+  /// Estimates the frame; `out` is the message (utime, seq, latency unset).
+  virtual EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) = 0;
 };
 
 template <int N>
-struct EstimatorOf final : AnyEstimator {
-  explicit EstimatorOf(const Setup& setup) : estimator(setup), q(setup.num_channels()) {}
-  ShapeEstimate track(const EstimatorFrame& frame) override {
+struct FrameEstimatorOf final : AnyEstimator {
+  explicit FrameEstimatorOf(const Setup& setup) : estimator(setup), q(setup.num_channels()) {}
+  EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) override {
     for (Eigen::Index i = 0; i < q.size(); ++i) q[i] = frame.q_T[i];
-    return estimator.track(q);
+    const ShapeEstimate e = estimator.track(q);
+    out = to_message(e, 0, 0, 0);
+    return e.status;
   }
   ShapeEstimator<N> estimator;
   typename ShapeEstimator<N>::Channels q;
 };
 
-std::unique_ptr<AnyEstimator> make_estimator(const Setup& setup) {
-  if (setup.num_channels() == 12) return std::make_unique<EstimatorOf<12>>(setup);
-  return std::make_unique<EstimatorOf<Eigen::Dynamic>>(setup);
+/// The filter steps on the samples' times (frame.sample_time_s).
+template <int N>
+struct FilterOf final : AnyEstimator {
+  explicit FilterOf(const Setup& setup) : filter(setup), q(setup.num_channels()) {}
+  EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) override {
+    for (Eigen::Index i = 0; i < q.size(); ++i) q[i] = frame.q_T[i];
+    const FilterEstimate e = filter.update(q, frame.sample_time_s);
+    out = to_message(e, 0, 0, 0);
+    return e.shape.status;
+  }
+  ShapeFilter<N> filter;
+  typename ShapeFilter<N>::Channels q;
+};
+
+std::unique_ptr<AnyEstimator> make_estimator(const Setup& setup, bool filter) {
+  if (setup.num_channels() == 12) {
+    if (filter) return std::make_unique<FilterOf<12>>(setup);
+    return std::make_unique<FrameEstimatorOf<12>>(setup);
+  }
+  if (filter) return std::make_unique<FilterOf<Eigen::Dynamic>>(setup);
+  return std::make_unique<FrameEstimatorOf<Eigen::Dynamic>>(setup);
 }
 
 const char* sensor_status_name(int status) {
@@ -345,7 +368,10 @@ struct QueuedFrame {
 
 struct Server::Impl {
   Impl(const Setup& s, ServerOptions o, ::lcm::LCM& l)
-      : setup(s), options(std::move(o)), lcm(l), channels(options.channel_prefix), estimator(make_estimator(s)),
+      : setup(s), options(std::move(o)), lcm(l), channels(options.channel_prefix), estimator(make_estimator(s, options.estimator == EstimatorKind::kFilter)),
+        per_frame(options.per_frame_channel && options.estimator == EstimatorKind::kFilter
+                      ? make_estimator(s, false)
+                      : nullptr),
         q_T(static_cast<std::size_t>(s.num_channels())), histogram(kHistogramBins, 0) {
     window_latency_us.reserve(1 << 16);
   }
@@ -370,7 +396,8 @@ struct Server::Impl {
   std::uint64_t reconnects = 0;
 
   // --- worker only ---------------------------------------------------------
-  std::unique_ptr<AnyEstimator> estimator;
+  std::unique_ptr<AnyEstimator> estimator;  // what SHAPE carries
+  std::unique_ptr<AnyEstimator> per_frame;  // SHAPE_FRAME, when asked for beside the filter
   std::vector<double> q_T;
   std::array<QueuedFrame, kRingSize> batch;
   std::vector<std::uint64_t> histogram;
@@ -456,26 +483,39 @@ struct Server::Impl {
     input.q_T = q_T.data();
     input.sample_time_s = static_cast<double>(sample_steady_us) * 1e-6;
     input.seq = f.seq;
-    const ShapeEstimate e = estimator->track(input);
-    const std::int64_t latency_raw_us = steady_ns() / 1000 - sample_steady_us;
-    const std::int32_t latency_us = static_cast<std::int32_t>(std::min<std::int64_t>(latency_raw_us, 1 << 30));
+    shape_t msg;
+    const EstimateStatus status = estimator->estimate(input, msg);
     // Host epoch of the measurement: the steady time shifted by the
     // wall-minus-steady difference at the frame's arrival.
     const std::int64_t sample_epoch_us = sample_steady_us + (f.host_utime - f.arrival_ns / 1000);
-    const shape_t msg = to_message(e, sample_epoch_us, static_cast<std::int32_t>(f.seq), latency_us);
+    auto stamp = [&](shape_t& m) {
+      m.utime = sample_epoch_us;
+      m.seq = static_cast<std::int32_t>(f.seq);
+      const std::int64_t latency_raw_us = steady_ns() / 1000 - sample_steady_us;
+      m.latency_us = static_cast<std::int32_t>(std::min<std::int64_t>(latency_raw_us, 1 << 30));
+    };
+    stamp(msg);
     lcm.publish(channels.shape, &msg);
+    if (per_frame) {
+      shape_t frame_msg;
+      per_frame->estimate(input, frame_msg);
+      stamp(frame_msg);
+      lcm.publish(channels.shape_frame, &frame_msg);
+    }
     // latency until the publish call returned (what a subscriber can see)
     const std::int64_t published_us = steady_ns() / 1000 - sample_steady_us;
     histogram[std::min<std::int64_t>(std::max<std::int64_t>(published_us, 0), kHistogramBins - 1)]++;
     window_latency_us.push_back(static_cast<std::int32_t>(std::min<std::int64_t>(published_us, 1 << 30)));
     std::lock_guard<std::mutex> lock(totals_mutex);
     ++estimates;
-    if (e.status == EstimateStatus::kConverged || e.status == EstimateStatus::kLostTrackRecovered) {
+    if (status == EstimateStatus::kConverged || status == EstimateStatus::kLostTrackRecovered) {
       ++converged;
     } else {
       ++not_converged;
-      log.print(std::string("estimate-") + to_string(e.status),
-                std::string("estimate of frame ") + std::to_string(f.seq) + ": " + to_string(e.status));
+      const std::string what = msg.source == kSourceFilter
+                                   ? std::string("filter ") + to_string(static_cast<FilterStatus>(msg.filter_status))
+                                   : std::string(to_string(status));
+      log.print(std::string("estimate-") + what, std::string("estimate of frame ") + std::to_string(f.seq) + ": " + what);
     }
   }
 

@@ -18,6 +18,7 @@ struct Collector {
     std::int64_t receive_utime;
   };
   std::vector<Received> shapes;
+  std::vector<Received> frame_shapes;  // SHAPE_FRAME (per-frame estimates beside the filter)
   std::map<std::int32_t, ballchain::shape_t> truth;       // by seq
   std::map<std::int32_t, std::int64_t> truth_utime;       // by seq
   std::vector<ballchain::status_t> status;
@@ -26,12 +27,16 @@ struct Collector {
   Collector(::lcm::LCM& lcm, const std::string& prefix) {
     const ballchain::lcm::Channels c(prefix);
     lcm.subscribe(c.shape, &Collector::on_shape, this);
+    lcm.subscribe(c.shape_frame, &Collector::on_frame_shape, this);
     lcm.subscribe(c.truth, &Collector::on_truth, this);
     lcm.subscribe(c.status, &Collector::on_status, this);
     lcm.subscribe(c.raw, &Collector::on_raw, this);
   }
   void on_shape(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) {
     shapes.push_back({*m, ballchain::lcm::wall_utime()});
+  }
+  void on_frame_shape(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) {
+    frame_shapes.push_back({*m, ballchain::lcm::wall_utime()});
   }
   void on_truth(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) {
     truth[m->seq] = *m;

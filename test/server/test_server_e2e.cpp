@@ -89,9 +89,9 @@ struct TipErrors {
   double rms_m = 0, max_m = 0, mean_nees = 0, mean_sigma_m = 0;
 };
 
-TipErrors tip_errors(const Collector& c) {
+TipErrors tip_errors(const Collector& c, const std::vector<Collector::Received>& shapes) {
   TipErrors e;
-  for (const auto& s : c.shapes) {
+  for (const auto& s : shapes) {
     auto it = c.truth.find(s.msg.seq);
     if (it == c.truth.end()) continue;
     const Eigen::Vector3d d(s.msg.tip_m[0] - it->second.tip_m[0], s.msg.tip_m[1] - it->second.tip_m[1],
@@ -121,6 +121,7 @@ TipErrors tip_errors(const Collector& c) {
   }
   return e;
 }
+TipErrors tip_errors(const Collector& c) { return tip_errors(c, c.shapes); }
 
 TEST_F(ServerE2E, EstimatesAtLeast95PercentOfFramesAt500HzWithTipErrorsAsTheNoisePredicts) {
   ::lcm::LCM lcm(url_);
@@ -203,6 +204,61 @@ TEST_F(ServerE2E, EstimatesAtLeast95PercentOfFramesAt500HzWithTipErrorsAsTheNois
   // The setup names no settings: the server sends none.
   EXPECT_EQ(sim_stderr().find("SET_SETTINGS"), std::string::npos) << sim_stderr();
   EXPECT_EQ(err.find("settings"), std::string::npos) << err;
+}
+
+// SHAPE carries the tracking filter's estimate (source 1, its status and
+// gamma rate, on the samples' times); --per-frame-channel adds the per-frame
+// estimate on SHAPE_FRAME; at the datasheet's 3 uT noise the filter's tip
+// error is well below the per-frame one, and its covariance honest.
+TEST_F(ServerE2E, ShapeIsTheFilterAndShapeFrameThePerFrameEstimate) {
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  auto sim = start_sim({"--rate-hz", "500", "--trajectory", "sweep", "--sweep-period-s", "8", "--noise-uT", "3"});
+  auto server = start_server({"--per-frame-channel"});
+  ballchain::test::spin(lcm, 3.5);
+  server->signal(SIGINT);
+  EXPECT_EQ(server->wait(5000), 0) << server_stderr();
+  ballchain::test::spin(lcm, 0.1);
+  sim->signal(SIGTERM);
+  EXPECT_EQ(sim->wait(5000), 0);
+  ASSERT_GT(c.shapes.size(), 1000u);
+  ASSERT_GT(c.frame_shapes.size(), 1000u);
+  std::size_t updated = 0, moving = 0;
+  for (const auto& s : c.shapes) {
+    EXPECT_EQ(s.msg.source, ballchain::lcm::kSourceFilter);
+    if (s.msg.filter_status == 0) ++updated;
+    if (std::hypot(s.msg.gamma_rate[0], s.msg.gamma_rate[1]) > 0.1) ++moving;  // the sweep: ~0.8 rad/s
+  }
+  for (const auto& s : c.frame_shapes) {
+    EXPECT_EQ(s.msg.source, ballchain::lcm::kSourcePerFrame);
+    EXPECT_EQ(s.msg.filter_status, -1);
+  }
+  EXPECT_GT(updated, 95 * c.shapes.size() / 100);
+  EXPECT_GT(moving, 80 * c.shapes.size() / 100);
+  const TipErrors filter = tip_errors(c), frame = tip_errors(c, c.frame_shapes);
+  std::printf("[ measured ] tip error rms: filter %.3f mm (NEES %.2f), per-frame %.3f mm (NEES %.2f)\n",
+              1e3 * filter.rms_m, filter.mean_nees, 1e3 * frame.rms_m, frame.mean_nees);
+  ASSERT_GT(filter.matched, 1000);
+  EXPECT_LT(filter.rms_m, 0.6 * frame.rms_m);
+  EXPECT_LT(filter.mean_nees, 2.0 * 2);  // 2 degrees of freedom: within 2x
+  EXPECT_GT(filter.mean_nees, 0.5 * 2 / 2);
+}
+
+TEST_F(ServerE2E, EstimatorFrameKeepsThePerFrameEstimateOnShape) {
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  auto sim = start_sim({"--rate-hz", "500", "--trajectory", "static", "--noise-uT", "1"});
+  auto server = start_server({"--estimator", "frame"});
+  ballchain::test::spin(lcm, 1.0);
+  server->signal(SIGINT);
+  EXPECT_EQ(server->wait(5000), 0) << server_stderr();
+  sim->signal(SIGTERM);
+  EXPECT_EQ(sim->wait(5000), 0);
+  ASSERT_GT(c.shapes.size(), 100u);
+  for (const auto& s : c.shapes) EXPECT_EQ(s.msg.source, ballchain::lcm::kSourcePerFrame);
+  EXPECT_TRUE(c.frame_shapes.empty());
 }
 
 TEST_F(ServerE2E, SetupSettingsAreSentOnceForAllSensorsAndConfirmed) {

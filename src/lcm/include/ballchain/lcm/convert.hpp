@@ -15,15 +15,23 @@
 #include "ballchain/shape_t.hpp"
 #include "ballchain/status_t.hpp"
 
+namespace ballchain {
+struct FilterEstimate;  // shape_filter.hpp
+}
+
 namespace ballchain::lcm {
 
 /// Channel names: prefix + "RAW", "SHAPE", "STATUS", "TRUTH".
 struct Channels {
   explicit Channels(const std::string& prefix = "BALLCHAIN_")
-      : raw(prefix + "RAW"), shape(prefix + "SHAPE"), status(prefix + "STATUS"), truth(prefix + "TRUTH") {}
-  std::string raw, shape, status, truth;
-  /// LCM channel names are at most 63 characters: the longest suffix is 6.
-  static constexpr std::size_t kMaxPrefixLength = 63 - 6;
+      : raw(prefix + "RAW"),
+        shape(prefix + "SHAPE"),
+        shape_frame(prefix + "SHAPE_FRAME"),
+        status(prefix + "STATUS"),
+        truth(prefix + "TRUTH") {}
+  std::string raw, shape, shape_frame, status, truth;
+  /// LCM channel names are at most 63 characters: the longest suffix is 11.
+  static constexpr std::size_t kMaxPrefixLength = 63 - 11;
   static bool prefix_fits(const std::string& prefix) { return prefix.size() <= kMaxPrefixLength; }
 };
 
@@ -40,6 +48,10 @@ raw_field_t to_message(const io::RawField& field);
 /// An estimate as a shape_t: utime is when its field was measured (host
 /// epoch, us), seq the frame's, latency_us from utime to publication.
 shape_t to_message(const ShapeEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
+/// The filter's estimate: its posterior, filter_status and gamma_rate.
+shape_t to_message(const FilterEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
+/// shape_t.source values.
+inline constexpr std::int8_t kSourcePerFrame = 0, kSourceFilter = 1, kSourceTruth = 2;
 /// The ground-truth shape_t of gamma from the model (covariance, cost and
 /// latency, chi and iterations 0; status 0).
 shape_t truth_message(const FieldModel& model, const Eigen::Vector2d& gamma, std::int64_t utime,

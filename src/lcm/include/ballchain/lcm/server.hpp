@@ -2,7 +2,8 @@
 // Server: the engine of the ballchain_server daemon (docs/host.md).
 //
 //   serial device --reader thread--> FrameStream --ring--> worker thread
-//                                                          track() -> SHAPE
+//                                                          filter.update(q, t) -> SHAPE
+//                                                          (track() -> SHAPE_FRAME, optional)
 //                                                          RAW for every frame
 //                                                          STATUS once a second
 //
@@ -39,7 +40,17 @@
 
 namespace ballchain::lcm {
 
+/// What SHAPE carries.
+enum class EstimatorKind {
+  kFilter,   ///< the tracking filter (ShapeFilter) on the samples' times
+  kPerFrame  ///< the per-frame estimator (ShapeEstimator::track)
+};
+
 struct ServerOptions {
+  EstimatorKind estimator = EstimatorKind::kFilter;
+  /// With the filter on SHAPE, also publish the per-frame estimate on
+  /// prefix + "SHAPE_FRAME".
+  bool per_frame_channel = false;
   std::string device;               ///< serial device path
   int baud = 1000000;
   std::string channel_prefix = "BALLCHAIN_";
