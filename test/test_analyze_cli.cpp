@@ -84,9 +84,9 @@ TEST(AnalyzeCli, EstimateReadsTheFieldCsv) {
   std::vector<FieldSample> samples;
   for (int k = 0; k <= 6; ++k) {
     const double phi = 90.0 * (k % 3), psi = 30.0 * k;
-    samples.push_back({phi, psi, model.field_T(gamma_from_phi_psi(phi * kPi / 180, psi * kPi / 180))});
+    samples.push_back({phi, psi, model.field_T(gamma_from_phi_psi(phi * kPi / 180, psi * kPi / 180)), 0, {}});
   }
-  samples.push_back({std::nullopt, std::nullopt, samples[3].field_T});
+  samples.push_back({std::nullopt, std::nullopt, samples[3].field_T, 0, {}});
   const std::string path = ballchain::testing::temp_path("estimate_input.csv");
   write_field_csv(path, samples, 4);
   for (const char* mode : {"", " --track"}) {
@@ -105,7 +105,8 @@ TEST(AnalyzeCli, EstimateReadsTheFieldCsv) {
       if (row < 7) {
         EXPECT_LT(j["tip_error_m"].get<double>(), 1e-6) << line;
         if (row > 0) {
-          EXPECT_NEAR(j["psi_deg"].get<double>(), 30.0 * row, 1e-5);
+          // within the estimator's own stop (a step of 1e-6 relative, 6e-5 deg)
+          EXPECT_NEAR(j["psi_deg"].get<double>(), 30.0 * row, 1e-4);
         }
       } else {
         EXPECT_FALSE(j.contains("tip_error_m"));
@@ -129,7 +130,8 @@ TEST(AnalyzeCli, EstimateRejectsABadRowBeforePrintingAnything) {
 TEST(AnalyzeCli, HelpListsSubcommands) {
   const ProcessResult r = run_analyze("--help");
   EXPECT_EQ(r.code, 0);
-  for (const char* sub : {"field", "estimate", "observability", "sensitivity", "experiment", "tare", "calibrate"}) {
+  for (const char* sub :
+       {"field", "estimate", "observability", "sensitivity", "experiment", "tare", "calibrate", "settings"}) {
     EXPECT_NE(r.out.find(sub), std::string::npos) << sub;
   }
 }

@@ -33,9 +33,9 @@ TEST(FieldCsv, HeaderNamesEveryChannel) {
 
 TEST(FieldCsv, RoundTripKeepsEveryBit) {
   std::vector<FieldSample> samples(3);
-  samples[0] = {30.0, 90.0, Eigen::Vector3d(1.2345678901234567e-5, -3e-6, 0.1)};
-  samples[1] = {std::nullopt, std::nullopt, Eigen::Vector3d(1e-7, 2e-7, 3e-7)};
-  samples[2] = {-180.0, 0.0, Eigen::Vector3d(std::nan(""), 1.0 / 3.0, -0.0)};
+  samples[0] = {30.0, 90.0, Eigen::Vector3d(1.2345678901234567e-5, -3e-6, 0.1), 0, {}};
+  samples[1] = {std::nullopt, std::nullopt, Eigen::Vector3d(1e-7, 2e-7, 3e-7), 0, {}};
+  samples[2] = {-180.0, 0.0, Eigen::Vector3d(std::nan(""), 1.0 / 3.0, -0.0), 0, {}};
   const std::string path = ::testing::TempDir() + "/round.csv";
   write_field_csv(path, samples, 1);
   const std::vector<FieldSample> back = read_field_csv(path, 1);

@@ -16,6 +16,14 @@
 namespace ballchain {
 namespace {
 
+// J with each row scaled by 1/sigma of its axis at the firmware's default
+// settings (datasheet noise figures: 3.04 uT x, y; 4.63 uT z), relative to x, y.
+Eigen::MatrixX2d datasheet_weighted(Eigen::MatrixX2d J) {
+  for (Eigen::Index i = 0; i < J.rows(); ++i)
+    if (i % 3 == 2) J.row(i) *= 3.04 / 4.63;
+  return J;
+}
+
 using Estimator = ShapeEstimator<12>;
 using Channels = Estimator::Channels;
 
@@ -173,10 +181,12 @@ TEST(Estimate, ReportsCostIterationsChiAndBalls) {
   ASSERT_EQ(e.ball_m.cols(), 10);
   EXPECT_LT((e.ball_m - model.ball_positions_m(gamma)).norm(), 1e-6);
   EXPECT_EQ(e.ball_m.col(9), e.tip_m);
-  // chi of the weighted Jacobian equals the paper's chi for uniform gains.
+  // chi of the weighted Jacobian K J: the base gain weighs each channel by
+  // 1/sigma of the datasheet noise at the default settings (3.04 uT x, y;
+  // 4.63 uT z).
   Eigen::MatrixX2d J;
   model.field_T(e.gamma, &J);
-  Eigen::JacobiSVD<Eigen::MatrixX2d> svd(J);
+  Eigen::JacobiSVD<Eigen::MatrixX2d> svd(datasheet_weighted(J));
   EXPECT_NEAR(e.chi, svd.singularValues()[1] / svd.singularValues()[0], 1e-9);
   EXPECT_FALSE(e.ambiguous);
 }
@@ -348,10 +358,11 @@ TEST(Algorithm1, ReportsTheGainOfTheFinalSolve) {
   Eigen::MatrixX2d J;
   const Channels q = field(model, gamma);
   model.field_T(gamma, &J);
-  // N = 0: the solve used the base (uniform) gain; chi is the uniform chi.
+  // N = 0: the solve used the base gain (1/sigma of the datasheet noise);
+  // chi is that of the weighted Jacobian.
   setup.estimator.reweighting_passes = 0;
   const ShapeEstimate base = Estimator(setup).estimate(q);
-  Eigen::JacobiSVD<Eigen::MatrixX2d> svd(J);
+  Eigen::JacobiSVD<Eigen::MatrixX2d> svd(datasheet_weighted(J));
   EXPECT_NEAR(base.chi, svd.singularValues()[1] / svd.singularValues()[0], 1e-6);
   EXPECT_EQ(base.channels_used, 12);
   // N = 2: the final solve used region 3's gains, which drop channel 7.

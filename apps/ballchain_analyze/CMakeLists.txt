@@ -9,6 +9,7 @@ add_executable(ballchain_analyze
   experiment_command.cpp
   tare_command.cpp
   calibrate_command.cpp
+  settings_command.cpp
 )
 target_link_libraries(ballchain_analyze PRIVATE ballchain::core CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_options(ballchain_analyze PRIVATE ${BALLCHAIN_WARNINGS})

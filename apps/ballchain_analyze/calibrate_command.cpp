@@ -1,6 +1,8 @@
 // `calibrate`: labelled frames at known shapes -> model identification
-// (moment scale, per-sensor offsets, base pose) and the paper's region gains,
-// written into a complete setup file (DESIGN.md sections 4 and 7).
+// (moment scale, per-sensor offsets, base pose), and with --region-gains the
+// paper's region gains, written into a complete setup file (DESIGN.md
+// sections 4 and 7). No region gains by default: on an identified model they
+// make held-out tip error worse (docs/accuracy.md).
 
 #include <iostream>
 #include <set>
@@ -21,24 +23,30 @@ void add_calibrate_command(CLI::App& app, Runner& run) {
     CommonOptions common;
     std::string data_path;
     std::string out_path;
-    std::vector<std::string> fit{"moment", "offsets", "base_position", "base_orientation", "gains"};
+    std::vector<std::string> fit{"moment", "offsets", "base_position", "base_orientation"};
+    bool region_gains = false;
     bool per_ball = false;
-    double huber_uT = 5.0;
+    double huber_uT = 12.0;
     double gain_floor_uT = 0.1;
   };
   auto options = std::make_shared<Options>();
   CLI::App* sub = app.add_subcommand(
-      "calibrate", "Model identification (moment, offsets, base pose) and region gains from labelled frames");
+      "calibrate",
+      "Model identification (moment, offsets, base pose) from labelled frames; --region-gains adds the paper's gains");
   add_common_options(*sub, options->common);
   sub->add_option("--data", options->data_path, "Field CSV of labelled frames at known shapes")->required();
   sub->add_option("--out", options->out_path, "Calibrated setup file to write")->required();
   sub->add_option("--fit", options->fit,
-                  "What to fit, comma separated: moment, offsets, base_position, base_orientation, gains; "
-                  "also sensor_position, sensor_orientation (with priors of 0.5 mm, 1 deg; not by default)")
+                  "What to fit, comma separated: moment, offsets, base_position, base_orientation; "
+                  "also sensor_position, sensor_orientation (with priors of 0.5 mm, 1 deg; not by default) and "
+                  "gains (= --region-gains)")
       ->delimiter(',')
       ->check(CLI::IsMember({"moment", "offsets", "base_position", "base_orientation", "gains", "sensor_position",
                              "sensor_orientation"}))
       ->capture_default_str();
+  sub->add_flag("--region-gains", options->region_gains,
+                "Also write the paper's region gains (Algorithm 1); off by default: with the model identified they "
+                "make held-out tip error worse (docs/accuracy.md)");
   sub->add_flag("--per-ball-moment", options->per_ball, "One moment scale per ball instead of one per chain");
   sub->add_option("--huber-uT", options->huber_uT, "Huber loss scale (0: least squares)")
       ->check(CLI::NonNegativeNumber)
@@ -103,7 +111,7 @@ void add_calibrate_command(CLI::App& app, Runner& run) {
         } else if (frames.empty()) {
           throw CalibrationError("no labelled frames");
         }
-        if (fit.count("gains") > 0) {
+        if (fit.count("gains") > 0 || options->region_gains) {
           RegionGainOptions g;
           g.floor_T = options->gain_floor_uT * 1e-6;
           out.region_gains = compute_region_gains(out, frames, g);

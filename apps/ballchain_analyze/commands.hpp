@@ -27,5 +27,6 @@ void add_sensitivity_command(CLI::App& app, Runner& run);
 void add_experiment_command(CLI::App& app, Runner& run);
 void add_tare_command(CLI::App& app, Runner& run);
 void add_calibrate_command(CLI::App& app, Runner& run);
+void add_settings_command(CLI::App& app, Runner& run);
 
 }  // namespace ballchain::analyze

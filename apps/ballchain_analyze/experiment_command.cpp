@@ -1,7 +1,8 @@
-// `experiment`: a simulated run of the paper's experiment (Config I, its
-// grid, 10 samples a shape) on rigs drawn from a stated error model; the
-// paper's method and ballchain's side by side, per plane, and which error
-// source dominates (DESIGN.md section 7, docs/accuracy.md).
+// `experiment`: a simulated run of the paper's experiment (its grid of
+// fixtures) on rigs drawn from a stated error model, read at the MLX90393
+// datasheet noise of the setup's settings and frame rate; the paper's method
+// and ballchain's side by side, per plane, per frame, filtered and smoothed,
+// and which error source dominates (DESIGN.md section 7, docs/accuracy.md).
 
 #include <iostream>
 
@@ -11,6 +12,26 @@
 #include "output.hpp"
 
 namespace ballchain::analyze {
+namespace {
+
+// Per-frame (no prefix), filtered_ and smoothed_ columns: mean and max in
+// mm and (with a chain length) in % of it.
+void put_errors(nlohmann::ordered_json& r, const EstimatorErrors& e, double length_m) {
+  const std::pair<const char*, const TipErrorStats*> columns[] = {
+      {"", &e.per_frame}, {"filtered_", &e.filtered}, {"smoothed_", &e.smoothed}};
+  for (const auto& c : columns) {
+    const std::string p = c.first;
+    r[p + "mean_tip_error_mm"] = c.second->mean_m * 1e3;
+    r[p + "max_tip_error_mm"] = c.second->max_m * 1e3;
+    if (length_m > 0.0) {
+      r[p + "mean_tip_error_pct"] = 100.0 * c.second->mean_m / length_m;
+      r[p + "max_tip_error_pct"] = 100.0 * c.second->max_m / length_m;
+    }
+  }
+  r["estimates"] = e.per_frame.count;
+}
+
+}  // namespace
 
 void add_experiment_command(CLI::App& app, Runner& run) {
   struct Options {
@@ -20,15 +41,14 @@ void add_experiment_command(CLI::App& app, Runner& run) {
     bool shapes = false;
     bool quiet = false;
     bool no_sensor_poses = false;
-    // Error model in friendly units (defaults: RigErrorModel's).
-    double noise_xy_uT, noise_z_uT, sensor_position_mm, sensor_rotation_deg, moment_chain_pct, moment_ball_pct,
-        base_position_mm, base_rotation_deg, earth_uT, board_offset_uT, drift_uT;
+    // Error model in friendly units (defaults: RigErrorModel's). The noise
+    // and LSB default to the datasheet's at the setup's settings.
+    double noise_xy_uT = 0, noise_z_uT = 0, sensor_position_mm, sensor_rotation_deg, moment_chain_pct, moment_ball_pct,
+           base_position_mm, base_rotation_deg, earth_uT, board_offset_uT, drift_uT;
     bool no_quantisation = false;
   };
   auto o = std::make_shared<Options>();
   const RigErrorModel d;
-  o->noise_xy_uT = d.noise_xy_T * 1e6;
-  o->noise_z_uT = d.noise_z_T * 1e6;
   o->sensor_position_mm = d.sensor_position_sigma_m * 1e3;
   o->sensor_rotation_deg = d.sensor_rotation_sigma_rad * 180.0 / kPi;
   o->moment_chain_pct = d.moment_chain_sigma * 100.0;
@@ -40,13 +60,21 @@ void add_experiment_command(CLI::App& app, Runner& run) {
   o->drift_uT = d.background_drift_sigma_T * 1e6;
   CLI::App* sub = app.add_subcommand(
       "experiment",
-      "Simulated run of the paper's experiment with a stated error model: paper's method vs ballchain's calibrated "
-      "method, mean and max tip error per plane, dominant error source (--csv: the plane table only)");
+      "Simulated run of the paper's experiment with a stated error model at the datasheet noise and frame rate of "
+      "the setup's settings: paper's method vs ballchain's calibrated method, mean and max tip error per plane per "
+      "frame, filtered and smoothed, dominant error source (--csv: the plane table only)");
   add_common_options(*sub, o->common);
   sub->add_option("--rigs", o->experiment.rigs, "Independent rigs drawn from the error model")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  sub->add_option("--samples", o->experiment.samples, "Samples per shape (calibration and test)")
+  sub->add_option("--samples", o->experiment.samples, "Calibration frames per fixture")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  sub->add_option("--hold-s", o->experiment.hold_s, "Test stream: hold at each fixture, s")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  sub->add_option("--move-speed-rad-s", o->experiment.move_speed_rad_s,
+                  "Test stream: mean rate of (phi, psi) between fixtures, rad/s")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   sub->add_option("--seed", o->experiment.seed, "Random seed")->capture_default_str();
@@ -56,8 +84,11 @@ void add_experiment_command(CLI::App& app, Runner& run) {
   sub->add_flag("--no-sensor-poses", o->no_sensor_poses,
                 "ballchain's method without identifying sensor positions and orientations");
   auto nonneg = CLI::NonNegativeNumber;
-  sub->add_option("--noise-xy-uT", o->noise_xy_uT, "MLX90393 RMS noise, x and y")->check(nonneg)->capture_default_str();
-  sub->add_option("--noise-z-uT", o->noise_z_uT, "MLX90393 RMS noise, z")->check(nonneg)->capture_default_str();
+  CLI::Option* noise_xy = sub->add_option("--noise-xy-uT", o->noise_xy_uT,
+                                          "MLX90393 RMS noise, x and y (default: the datasheet's at the setup's settings)")
+                              ->check(nonneg);
+  CLI::Option* noise_z =
+      sub->add_option("--noise-z-uT", o->noise_z_uT, "MLX90393 RMS noise, z (default: the datasheet's)")->check(nonneg);
   sub->add_flag("--no-quantisation", o->no_quantisation, "Do not round readings to the LSB");
   sub->add_option("--sensor-position-mm", o->sensor_position_mm, "Sensor placement sigma per axis")
       ->check(nonneg)
@@ -82,13 +113,14 @@ void add_experiment_command(CLI::App& app, Runner& run) {
   sub->add_option("--drift-uT", o->drift_uT, "Background drift after the tare, sigma per channel")
       ->check(nonneg)
       ->capture_default_str();
-  sub->callback([o, &run] {
-    run = [o] {
+  sub->callback([o, noise_xy, noise_z, &run] {
+    const bool xy_given = noise_xy->count() > 0, z_given = noise_z->count() > 0;
+    run = [o, xy_given, z_given] {
       const Setup setup = load_setup(o->common.setup_path);
       ExperimentOptions x = o->experiment;
       RigErrorModel& e = x.errors;
-      e.noise_xy_T = o->noise_xy_uT * 1e-6;
-      e.noise_z_T = o->noise_z_uT * 1e-6;
+      if (xy_given) e.noise_xy_T = o->noise_xy_uT * 1e-6;
+      if (z_given) e.noise_z_T = o->noise_z_uT * 1e-6;
       if (o->no_quantisation) e.lsb_xy_T = e.lsb_z_T = 0.0;
       e.sensor_position_sigma_m = o->sensor_position_mm * 1e-3;
       e.sensor_rotation_sigma_rad = o->sensor_rotation_deg * kPi / 180.0;
@@ -104,17 +136,33 @@ void add_experiment_command(CLI::App& app, Runner& run) {
       x.keep_shapes = o->shapes && !o->common.csv;
       if (!o->quiet) x.progress = [](const std::string& what) { std::cerr << "experiment: " << what << "\n"; };
       const ExperimentResult result = run_experiment(setup, x);
+      const double L = result.chain_length_m;
       RecordWriter writer(std::cout, o->common.csv);
       for (const PlaneResult& p : result.planes) {
         nlohmann::ordered_json r;
         if (!o->common.csv) r["record"] = "plane";
         r["method"] = p.method;
         r["plane_deg"] = p.plane_deg;
-        r["mean_tip_error_mm"] = p.mean_tip_error_m * 1e3;
-        r["max_tip_error_mm"] = p.max_tip_error_m * 1e3;
-        r["mean_tip_error_pct"] = p.mean_tip_error_pct;
-        r["max_tip_error_pct"] = p.max_tip_error_pct;
-        r["estimates"] = p.estimates;
+        put_errors(r, p.errors, L);
+        writer.write(r);
+      }
+      if (o->common.csv) return 0;
+      for (const MoveResult& m : result.moves) {
+        nlohmann::ordered_json r;
+        r["record"] = "moves";
+        r["method"] = m.method;
+        put_errors(r, m.errors, L);
+        writer.write(r);
+      }
+      {
+        const Eigen::VectorXd sigma = e.noise_T(setup);
+        nlohmann::ordered_json r;
+        r["record"] = "stream";
+        r["frame_rate_hz"] = 1.0 / result.frame_period_s;
+        r["frames_per_rig"] = result.frames_per_rig;
+        r["noise_xy_uT"] = sigma[0] * 1e6;
+        r["noise_z_uT"] = sigma[2] * 1e6;
+        r["chain_length_mm"] = L * 1e3;
         writer.write(r);
       }
       for (const SourceResult& s : result.sources) {
@@ -122,18 +170,16 @@ void add_experiment_command(CLI::App& app, Runner& run) {
         r["record"] = "source";
         r["source"] = s.source;
         r["method"] = s.method;
-        r["mean_tip_error_mm"] = s.mean_tip_error_m * 1e3;
-        r["max_tip_error_mm"] = s.max_tip_error_m * 1e3;
+        put_errors(r, s.errors, 0.0);
         writer.write(r);
       }
-      if (!result.sources.empty()) {
-        for (const char* method : {"paper", "ballchain"}) {
-          nlohmann::ordered_json r;
-          r["record"] = "dominant_source";
-          r["method"] = method;
-          r["source"] = std::string(method) == "paper" ? result.dominant_source_paper : result.dominant_source_ballchain;
-          writer.write(r);
-        }
+      for (const DominantSource& dominant : result.dominant) {
+        nlohmann::ordered_json r;
+        r["record"] = "dominant_source";
+        r["method"] = dominant.method;
+        r["estimator"] = dominant.estimator;
+        r["source"] = dominant.source;
+        writer.write(r);
       }
       for (const ShapeResult& s : result.shapes) {
         nlohmann::ordered_json r;
@@ -141,9 +187,13 @@ void add_experiment_command(CLI::App& app, Runner& run) {
         r["method"] = s.method;
         r["phi_deg"] = s.phi_deg;
         r["psi_deg"] = s.psi_deg;
-        r["mean_tip_error_mm"] = s.mean_tip_error_m * 1e3;
+        r["mean_tip_error_mm"] = s.errors.per_frame.mean_m * 1e3;
+        r["filtered_mean_tip_error_mm"] = s.errors.filtered.mean_m * 1e3;
+        r["smoothed_mean_tip_error_mm"] = s.errors.smoothed.mean_m * 1e3;
         r["true_ball_m"] = to_json_columns(s.true_ball_m);
         r["estimated_ball_m"] = to_json_columns(s.estimated_ball_m);
+        r["filtered_ball_m"] = to_json_columns(s.filtered_ball_m);
+        r["smoothed_ball_m"] = to_json_columns(s.smoothed_ball_m);
         writer.write(r);
       }
       return 0;

@@ -31,6 +31,7 @@ int main(int argc, char** argv) {
   add_experiment_command(app, run);
   add_tare_command(app, run);
   add_calibrate_command(app, run);
+  add_settings_command(app, run);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -1,8 +1,10 @@
-// `tare`: frames with the chain absent -> per-sensor background offsets,
-// written into a complete setup file (DESIGN.md sections 4 and 7).
+// `tare`: frames with the chain absent -> per-sensor background offsets and
+// each channel's noise (its standard deviation, `noise_T`), written into a
+// complete setup file (DESIGN.md sections 4 and 7, docs/setup.md).
 
 #include <iostream>
 
+#include "ballchain/analysis.hpp"
 #include "ballchain/atomic_file.hpp"
 #include "ballchain/calibration.hpp"
 #include "ballchain/field_csv.hpp"
@@ -19,10 +21,12 @@ void add_tare_command(CLI::App& app, Runner& run) {
     std::string out_path;
   };
   auto options = std::make_shared<Options>();
-  CLI::App* sub = app.add_subcommand("tare", "Per-sensor background offsets from frames with the chain absent");
+  CLI::App* sub = app.add_subcommand(
+      "tare", "Per-sensor background offsets and reading noise (noise_T) from frames with the chain absent");
   add_common_options(*sub, options->common);
   sub->add_option("--data", options->data_path, "Field CSV of frames with the chain absent (labels empty)")->required();
-  sub->add_option("--out", options->out_path, "Setup file to write (the input setup with the offsets)")->required();
+  sub->add_option("--out", options->out_path, "Setup file to write (the input setup with the offsets and noise)")
+      ->required();
   sub->callback([options, &run] {
     run = [options] {
       Setup setup = load_setup(options->common.setup_path);
@@ -52,12 +56,16 @@ void add_tare_command(CLI::App& app, Runner& run) {
       }
       // The report, after the file is written: with --csv the residual
       // columns repeat on every sensor row (CSV has one header).
+      const Eigen::VectorXd datasheet = datasheet_noise_T(setup);
       RecordWriter writer(std::cout, options->common.csv);
       for (int j = 0; j < setup.num_sensors(); ++j) {
         nlohmann::ordered_json r;
         r["sensor"] = setup.sensors[j].name;
         r["offset_T"] = to_json(tare.offset_T[j]);
         r["std_T"] = to_json(tare.std_T[j]);
+        if (tare.noise_T[j]) r["noise_T"] = to_json(*tare.noise_T[j]);
+        // The datasheet's figure at the sensor's settings, for comparison.
+        r["datasheet_noise_T"] = to_json(datasheet.segment<3>(3 * j));
         if (options->common.csv) {
           r["frames"] = tare.frames;
           r["residual_rms_before_T"] = tare.rms_before_T;

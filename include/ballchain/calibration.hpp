@@ -2,7 +2,10 @@
 // Calibration of a rig (DESIGN.md section 4):
 //
 // - compute_tare: frames with the chain absent -> per-sensor background
-//   offsets (mean), subtracted before estimation.
+//   offsets (mean), subtracted before estimation, and each channel's noise
+//   (sample standard deviation), which apply_tare writes as the sensor's
+//   noise_T (the filter and the calibration then use it instead of the
+//   datasheet's figure).
 // - compute_region_gains: the paper's section V-A. For each labelled shape
 //   gamma_k, e_M = max_t |q_kt - offset - q(gamma_k)| per channel and
 //   K_k = diag(e_M)^-1 (e_M floored), the table Algorithm 1 uses; a channel
@@ -31,6 +34,7 @@
 // Offline code (allocates). Eigen and Ceres only.
 
 #include <Eigen/Core>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -50,15 +54,21 @@ class CalibrationError : public std::runtime_error {
 struct TareResult {
   int frames = 0;
   std::vector<Eigen::Vector3d> offset_T;  // per sensor, sensor frame
-  std::vector<Eigen::Vector3d> std_T;     // sample standard deviation per axis
+  std::vector<Eigen::Vector3d> std_T;     // sample standard deviation per axis (0 with < 2 finite readings)
+  /// Per sensor: the noise apply_tare writes (std_T floored at LSB / sqrt(12),
+  /// the quantisation's, at the sensor's GAIN_SEL and RES), or empty when an
+  /// axis has fewer than 2 finite readings (no noise estimate).
+  std::vector<std::optional<Eigen::Vector3d>> noise_T;
   double rms_before_T = 0, rms_after_T = 0;  // RMS over all channels and frames
 };
 
-/// Mean of each channel over the frames. Throws CalibrationError when there
-/// are no frames, a frame has the wrong size, or a channel is never finite
-/// (non-finite readings are skipped).
+/// Mean and sample standard deviation of each channel over the frames.
+/// Throws CalibrationError when there are no frames, a frame has the wrong
+/// size, or a channel is never finite (non-finite readings are skipped).
 TareResult compute_tare(const Setup& setup, const std::vector<Eigen::VectorXd>& frames);
-/// Writes the offsets into setup.sensors[j].offset_T.
+/// Writes the offsets into setup.sensors[j].offset_T and, where measured,
+/// the noise into setup.sensors[j].noise_T (a sensor without a noise
+/// estimate keeps what it had).
 void apply_tare(Setup& setup, const TareResult& tare);
 
 struct RegionGainOptions {
@@ -94,13 +104,15 @@ struct IdentifyOptions {
   double base_rotation_prior_rad = 3.0 * 3.14159265358979323846 / 180.0;
   /// (Prior sigmas must be positive; infinity means no prior.)
   /// RMS noise of one reading, tesla, that the priors are weighed against
-  /// and the floor of the sigma the covariance is scaled by. Default: the
-  /// MLX90393 at the firmware's fastest setting (1.5 uT x/y, 2.5 uT z;
-  /// RigErrorModel), 1.9 uT RMS over the three axes. Lower it for frames
-  /// that are averages.
-  double noise_T = 1.9e-6;
-  /// Huber loss scale, tesla (0: plain least squares).
-  double huber_T = 5e-6;
+  /// and the floor of the sigma the covariance is scaled by. 0 (default):
+  /// the RMS over all channels of the start setup's reading_noise_T (each
+  /// sensor's noise_T from `tare`, else the MLX90393 datasheet's figure at
+  /// its settings: 3.04 / 4.63 uT at the firmware default, 3.65 uT RMS).
+  /// Lower it for frames that are averages.
+  double noise_T = 0.0;
+  /// Huber loss scale, tesla (0: plain least squares). 12 uT: 2.6 sigma of
+  /// z and 3.9 sigma of x, y at the firmware's default setting.
+  double huber_T = 12e-6;
   int max_iterations = 200;
   /// Refuse when the smallest singular value of the column-normalised
   /// Jacobian is below this times the largest.

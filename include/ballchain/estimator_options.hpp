@@ -31,7 +31,8 @@ struct EstimatorOptions {
   /// track_noise_floor_T); a cold start is then tried and the better kept.
   double lost_track_cost_ratio = 25.0;
   double track_noise_floor_T = 1e-6;
-  /// Noise standard deviation per channel in tesla, for the covariance;
+  /// Noise standard deviation in tesla of the quietest channels (x, y; the
+  /// others scaled by the datasheet noise of their settings), for the covariance;
   /// 0 estimates it from the residual of each solve.
   double noise_T = 0.0;
   /// Two distinct minima are ambiguous when their costs differ by less than

@@ -67,6 +67,11 @@ struct SensorSpec {
   Eigen::Vector3d offset_T = Eigen::Vector3d::Zero();
   /// Per-axis measurement range: |field| >= range_T counts as saturated.
   double range_T = 0.05;
+  /// Measured RMS reading noise per axis (x, y, z), tesla: written by `tare`
+  /// (the sample standard deviation of the chain-absent frames); each entry
+  /// positive and finite. Empty: not measured, use the MLX90393 datasheet's
+  /// figure for the sensor's settings (sensor_noise.hpp).
+  std::optional<Eigen::Vector3d> noise_T;
   /// Settings the server asks the board for (the setup's top-level
   /// `settings:` with this sensor's `settings:` over it); empty when the
   /// setup names none: the firmware's defaults, and nothing is sent.

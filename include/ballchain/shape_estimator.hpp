@@ -3,7 +3,11 @@
 //
 //   minimise 0.5 |K (q(gamma) - (q_meas - offsets))|^2  over |gamma| <= pi
 //
-// with K diagonal per channel (0 drops a channel). DESIGN.md section 3.
+// with K diagonal per channel (0 drops a channel; docs/estimator.md). The
+// base gain weighs each channel by 1/sigma of the setup's noise model
+// (channel_noise.hpp: the datasheet noise of each sensor's settings, z being
+// noisier than x and y), scaled so that the quietest channels have
+// 1 / kDefaultGainScale_T: residuals stay in microtesla at their noise.
 //
 // - track(q): warm start from the previous estimate, Levenberg-Marquardt on
 //   ceres::TinySolver with the model's analytic Jacobian; a minimum beyond
@@ -33,6 +37,7 @@
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
+#include "ballchain/channel_noise.hpp"
 #include "ballchain/estimator_options.hpp"
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
@@ -84,8 +89,9 @@ struct ShapeEstimate {
   /// normal equations and the noise level below.
   Eigen::Matrix2d gamma_cov = Eigen::Matrix2d::Zero();
   Eigen::Matrix3d tip_cov_m2 = Eigen::Matrix3d::Zero();
-  /// Noise standard deviation per channel used for the covariance, tesla
-  /// (options.noise_T, or estimated from this solve's residual).
+  /// Noise standard deviation used for the covariance, tesla, that of the
+  /// quietest channels (x, y; the others scaled by the noise model,
+  /// channel_noise.hpp): options.noise_T, or estimated from this solve's residual.
   double noise_T = 0.0;
   int channels_used = 0;
   /// Channels dropped from this estimate, bit i for channel i (first 64):
@@ -204,7 +210,8 @@ class ShapeEstimator {
   int num_channels_;
   Channels offset_T_;
   Channels range_T_;
-  Channels base_gain_;               // 1 / kDefaultGainScale_T per channel
+  Channels base_gain_;               // 1 / kDefaultGainScale_T * noise_ratio_^-1 per channel
+  Channels noise_ratio_;             // sigma_i / min sigma of the noise model (>= 1)
   std::vector<Eigen::Vector2d> region_centres_;
   std::vector<Channels> region_gains_;
   Eigen::Matrix<double, kNumChannels, Eigen::Dynamic> grid_q_T_;  // q at each grid point
@@ -304,7 +311,9 @@ ShapeEstimator<N>::ShapeEstimator(const Setup& setup, const EstimatorOptions& op
     offset_T_.template segment<3>(3 * j) = setup.sensors[j].offset_T;
     range_T_.template segment<3>(3 * j).setConstant(setup.sensors[j].range_T);
   }
-  base_gain_ = Channels::Constant(n, 1.0 / kDefaultGainScale_T);
+  const Eigen::VectorXd sigma = channel_sigma_T(setup);
+  noise_ratio_ = sigma / sigma.minCoeff();
+  base_gain_ = noise_ratio_.cwiseInverse() / kDefaultGainScale_T;
   for (const RegionGain& g : setup.region_gains) {
     region_centres_.push_back(g.gamma);
     region_gains_.push_back(g.gain);
@@ -466,17 +475,20 @@ void ShapeEstimator<N>::finish(const Solve& solve, ShapeEstimate& out) {
   const int dof = std::max(1, out.channels_used - 2);
   const double residual_ss_T2 = (used_.cwiseProduct(q_model_T_ - q_T_)).squaredNorm();
   out.residual_rms_T = std::sqrt(residual_ss_T2 / std::max(1, out.channels_used));
-  const double sigma_T = options_.noise_T > 0.0 ? options_.noise_T : std::sqrt(residual_ss_T2 / dof);
+  // Noise sigma_i = sigma * noise_ratio_i: sigma (that of the quietest
+  // channels) given, or estimated from the residual in those units.
+  const double weighted_ss_T2 = (used_.cwiseProduct(q_model_T_ - q_T_).cwiseQuotient(noise_ratio_)).squaredNorm();
+  const double sigma_T = options_.noise_T > 0.0 ? options_.noise_T : std::sqrt(weighted_ss_T2 / dof);
   out.noise_T = sigma_T;
-  // Weighted least squares with noise sigma on every channel:
-  //   Cov = sigma^2 A^-1 (J^T K^4 J) A^-1,  A = J^T K^2 J
-  // (= sigma^2 (J^T J)^-1 for uniform K).
+  // Weighted least squares with noise sigma_i on channel i:
+  //   Cov = sigma^2 A^-1 (J^T K^4 R^2 J) A^-1,  A = J^T K^2 J,  R = diag(noise_ratio_)
+  // (= sigma^2 (J^T J)^-1 for uniform K and R).
   Eigen::Matrix2d A = Eigen::Matrix2d::Zero(), B = Eigen::Matrix2d::Zero();
   for (int i = 0; i < num_channels_; ++i) {  // sums of rank-1 terms: no temporaries
     const Eigen::Matrix2d JtJ_i = J_q_gamma_.row(i).transpose() * J_q_gamma_.row(i);
     const double k2 = gain_[i] * gain_[i];
     A += k2 * JtJ_i;
-    B += k2 * k2 * JtJ_i;
+    B += k2 * k2 * noise_ratio_[i] * noise_ratio_[i] * JtJ_i;
   }
   out.chi = detail::reciprocal_condition(A);
   const double det = A.determinant();

@@ -48,6 +48,7 @@
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
+#include "ballchain/channel_noise.hpp"
 #include "ballchain/field_model.hpp"
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/setup.hpp"
@@ -263,21 +264,6 @@ inline Eigen::Matrix4d white_acceleration_noise(double psd, double dt) {
 }
 
 }  // namespace detail
-
-/// Per-channel sigma for a setup: each sensor's settings (or the firmware
-/// default) through sensor_noise_T; (x, y, z) = (xy, xy, z).
-inline Eigen::VectorXd channel_sigma_T(const Setup& setup) {
-  Eigen::VectorXd sigma(setup.num_channels());
-  for (int j = 0; j < setup.num_sensors(); ++j) {
-    SensorNoise n = default_sensor_noise_T();
-    if (setup.sensors[j].settings) {
-      const SensorSettings& s = *setup.sensors[j].settings;
-      n = sensor_noise_T(s.gain_sel, s.osr, s.dig_filt);
-    }
-    sigma.segment<3>(3 * j) = Eigen::Vector3d(n.sigma_xy_T, n.sigma_xy_T, n.sigma_z_T);
-  }
-  return sigma;
-}
 
 template <int kNumChannels = Eigen::Dynamic>
 class ShapeFilter {

@@ -312,17 +312,33 @@ TareResult compute_tare(const Setup& setup, const std::vector<Eigen::VectorXd>& 
   }
   t.rms_before_T = std::sqrt(before / used);
   t.rms_after_T = std::sqrt(after / used);
+  // Quantisation alone leaves LSB / sqrt(12): a channel that never changed
+  // (a quiet sensor at a coarse LSB) gets that, not a noise of 0.
+  const Eigen::VectorXd quantisation_T = reading_lsb_T(setup) / std::sqrt(12.0);
   for (int j = 0; j < setup.num_sensors(); ++j) {
     t.offset_T.push_back(mean.segment<3>(3 * j));
     Eigen::Vector3d sd;
-    for (int a = 0; a < 3; ++a) sd[a] = count[3 * j + a] > 1 ? std::sqrt(sum2[3 * j + a] / (count[3 * j + a] - 1)) : 0.0;
+    bool measured = true;
+    for (int a = 0; a < 3; ++a) {
+      const int i = 3 * j + a;
+      sd[a] = count[i] > 1 ? std::sqrt(sum2[i] / (count[i] - 1)) : 0.0;
+      measured = measured && count[i] > 1;
+    }
     t.std_T.push_back(sd);
+    if (measured) {
+      t.noise_T.emplace_back(sd.cwiseMax(quantisation_T.segment<3>(3 * j)));
+    } else {
+      t.noise_T.emplace_back(std::nullopt);
+    }
   }
   return t;
 }
 
 void apply_tare(Setup& setup, const TareResult& tare) {
-  for (int j = 0; j < setup.num_sensors(); ++j) setup.sensors[j].offset_T = tare.offset_T[j];
+  for (int j = 0; j < setup.num_sensors(); ++j) {
+    setup.sensors[j].offset_T = tare.offset_T[j];
+    if (j < static_cast<int>(tare.noise_T.size()) && tare.noise_T[j]) setup.sensors[j].noise_T = tare.noise_T[j];
+  }
 }
 
 std::vector<RegionGain> compute_region_gains(const Setup& setup, const std::vector<LabelledFrame>& frames,
@@ -369,9 +385,11 @@ IdentifyResult identify_model(const Setup& start, const std::vector<LabelledFram
   if (!(options.moment || options.offsets || options.base_position || options.base_orientation)) {
     throw CalibrationError("calibrate: nothing to fit (select moment, offsets, base_position or base_orientation)");
   }
-  if (!(options.noise_T > 0.0) || !std::isfinite(options.noise_T)) {
-    throw CalibrationError("calibrate: noise_T must be positive and finite");
+  if (!(options.noise_T >= 0.0) || !std::isfinite(options.noise_T)) {
+    throw CalibrationError("calibrate: noise_T must be positive and finite (0: from the setup)");
   }
+  const double noise_T =
+      options.noise_T > 0.0 ? options.noise_T : std::sqrt(reading_noise_T(start).array().square().mean());
   for (double sigma : {options.per_ball_prior_sigma, options.sensor_position_prior_m, options.sensor_rotation_prior_rad,
                        options.base_position_prior_m, options.base_rotation_prior_rad}) {
     if (!(sigma > 0.0)) throw CalibrationError("calibrate: prior sigmas must be positive (infinity: no prior)");
@@ -469,7 +487,7 @@ IdentifyResult identify_model(const Setup& start, const std::vector<LabelledFram
   // units) weighs (noise_T / kResidualScale_T) / sigma: its information
   // relative to the data is that of readings with noise_T, however well
   // stage 1 fits. Infinite sigma: no prior.
-  const double noise_internal = options.noise_T / kResidualScale_T;
+  const double noise_internal = noise_T / kResidualScale_T;
   auto add_prior = [&](double* block, int size, double centre, double sigma_internal) {
     if (std::isinf(sigma_internal)) return;
     auto* prior = new ceres::DynamicAutoDiffCostFunction<GaussianPrior, 10>(

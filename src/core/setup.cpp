@@ -232,7 +232,8 @@ SensorSettings read_settings(const Reader& in, const YAML::Node& node, const std
 
 SensorSpec read_sensor(const Reader& in, const YAML::Node& node, const std::string& field,
                        const std::optional<SensorSettings>& common) {
-  in.expect_map(node, field, {"name", "i2c_address", "position_m", "rotation", "offset_T", "range_T", "settings"});
+  in.expect_map(node, field,
+                {"name", "i2c_address", "position_m", "rotation", "offset_T", "range_T", "noise_T", "settings"});
   SensorSpec s;
   s.name = in.text(in.required(node, field, "name"), field + ".name");
   s.i2c_address = in.integer(in.required(node, field, "i2c_address"), field + ".i2c_address");
@@ -240,6 +241,7 @@ SensorSpec read_sensor(const Reader& in, const YAML::Node& node, const std::stri
   s.world_R_sensor = in.rotation(in.required(node, field, "rotation"), field + ".rotation");
   if (node["offset_T"]) s.offset_T = in.vector3(node["offset_T"], field + ".offset_T");
   if (node["range_T"]) s.range_T = in.number(node["range_T"], field + ".range_T");
+  if (node["noise_T"]) s.noise_T = in.vector3(node["noise_T"], field + ".noise_T");
   s.settings = common;
   if (node["settings"]) {
     s.settings = read_settings(in, node["settings"], field + ".settings", common.value_or(SensorSettings{}));
@@ -298,6 +300,21 @@ void validate_setup(const Setup& setup, const std::string& source) {
     if (!s.world_p_sensor_m.allFinite()) in.fail(field + ".position_m", "not finite");
     if (!s.offset_T.allFinite()) in.fail(field + ".offset_T", "not finite");
     if (!(s.range_T > 0.0)) in.fail(field + ".range_T", "must be positive");
+    if (s.noise_T) {
+      for (int a = 0; a < 3; ++a) {
+        const double v = (*s.noise_T)[a];
+        if (!(std::isfinite(v) && v > 0.0)) {
+          std::ostringstream m;
+          m << "must be a positive finite RMS noise in tesla, got " << v;
+          in.fail(field + ".noise_T[" + std::to_string(a) + "]", m.str());
+        }
+        if (!(v < s.range_T)) {
+          std::ostringstream m;
+          m << "must be below the sensor's range_T (" << s.range_T << " T), got " << v;
+          in.fail(field + ".noise_T[" + std::to_string(a) + "]", m.str());
+        }
+      }
+    }
     if (s.settings) {
       const std::string problem = sensor_settings_problem(*s.settings);
       if (!problem.empty()) in.fail(field + ".settings", problem);
@@ -452,6 +469,10 @@ std::string setup_to_yaml(const Setup& setup) {
     out << YAML::Key << "offset_T" << YAML::Value;
     emit_vector(out, s.offset_T);
     out << YAML::Key << "range_T" << YAML::Value << s.range_T;
+    if (s.noise_T) {
+      out << YAML::Key << "noise_T" << YAML::Value;
+      emit_vector(out, *s.noise_T);
+    }
     if (s.settings) {
       const SensorSettings& c = *s.settings;
       out << YAML::Key << "settings" << YAML::Value << YAML::Flow << YAML::BeginMap;

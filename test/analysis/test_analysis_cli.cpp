@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -78,11 +79,19 @@ TEST(ExperimentCli, PlanesForBothMethods) {
   const CliRun r = run("experiment --setup " + kConfigI + " --rigs 1 --samples 2 --no-sources --quiet");
   ASSERT_EQ(r.code, 0) << r.err;
   const auto rows = lines(r.out);
-  ASSERT_EQ(rows.size(), 4u);
+  ASSERT_EQ(rows.size(), 4u + 2u + 1u);  // planes, moves, the stream
   EXPECT_EQ(rows[0]["method"], "paper");
   EXPECT_EQ(rows[3]["method"], "ballchain");
   EXPECT_EQ(rows[1]["plane_deg"], 90.0);
+  EXPECT_EQ(rows[4]["record"], "moves");
+  EXPECT_EQ(rows[6]["record"], "stream");
+  // The firmware default (OSR 0, DIG_FILT 2): 1 / 2033 us, 3.04 / 4.63 uT.
+  EXPECT_NEAR(rows[6]["frame_rate_hz"].get<double>(), 1e6 / 2033.0, 1e-9);
+  EXPECT_NEAR(rows[6]["noise_xy_uT"].get<double>(), 3.04, 1e-12);
+  EXPECT_NEAR(rows[6]["noise_z_uT"].get<double>(), 4.63, 1e-12);
   EXPECT_GT(rows[0]["mean_tip_error_mm"].get<double>(), 0.0);
+  EXPECT_GT(rows[0]["filtered_mean_tip_error_mm"].get<double>(), 0.0);
+  EXPECT_GT(rows[0]["smoothed_mean_tip_error_mm"].get<double>(), 0.0);
 }
 
 // Frames from a rig with a background and weak magnets, written as CSV.
@@ -97,10 +106,11 @@ struct Data {
     const SimulatedRig rig(truth, RigErrorModel());
     std::mt19937_64 rng(1);
     std::vector<FieldSample> empty, labelled;
-    for (int i = 0; i < 50; ++i) empty.push_back({std::nullopt, std::nullopt, rig.empty_frame(rng)});
+    for (int i = 0; i < 50; ++i) empty.push_back({std::nullopt, std::nullopt, rig.empty_frame(rng), 0, std::nullopt});
     for (const Eigen::Vector2d& deg : paper_experiment_grid_deg()) {
       for (int s = 0; s < 3; ++s) {
-        labelled.push_back({deg[0], deg[1], rig.frame(gamma_from_phi_psi(deg[0] * kDeg, deg[1] * kDeg), rng)});
+        labelled.push_back(
+            {deg[0], deg[1], rig.frame(gamma_from_phi_psi(deg[0] * kDeg, deg[1] * kDeg), rng), 0, std::nullopt});
       }
     }
     write_field_csv(tare_csv, empty, 4);
@@ -125,6 +135,17 @@ TEST(TareCli, WritesASetupWithTheOffsetsAndReportsThem) {
   EXPECT_GT(rows[4]["residual_rms_before_T"].get<double>(), rows[4]["residual_rms_after_T"].get<double>());
   const ballchain::Setup tared = load_setup(out);
   EXPECT_NEAR(tared.sensors[0].offset_T.z(), 40e-6, 1e-6);
+  // The measured noise: the rig reads at the datasheet's 3.04 / 4.63 uT
+  // (firmware default); the std of 50 readings scatters by sigma / sqrt(98).
+  for (int j = 0; j < 4; ++j) {
+    ASSERT_TRUE(tared.sensors[j].noise_T.has_value()) << j;
+    for (int a = 0; a < 3; ++a) {
+      const double sigma = a == 2 ? 4.63e-6 : 3.04e-6;
+      EXPECT_NEAR((*tared.sensors[j].noise_T)[a], sigma, 4 * sigma / std::sqrt(98.0)) << j << a;
+      EXPECT_EQ(rows[j]["noise_T"][a].get<double>(), (*tared.sensors[j].noise_T)[a]);
+      EXPECT_DOUBLE_EQ(rows[j]["datasheet_noise_T"][a].get<double>(), sigma);
+    }
+  }
   // --csv keeps the residual report (on every sensor row: one CSV header).
   const CliRun csv = run("tare --setup " + kConfigI + " --data " + d.tare_csv + " --out " + out + " --csv");
   ASSERT_EQ(csv.code, 0) << csv.err;
@@ -174,17 +195,25 @@ TEST(CalibrateCli, FitsEverythingByDefaultAndRefusesOneShape) {
   EXPECT_NEAR(rows[0]["value"].get<double>(), 0.92, 4 * rows[0]["std"].get<double>());
   const auto& summary = rows.back();
   EXPECT_EQ(summary["frames"], 105);
-  EXPECT_EQ(summary["region_gains"], 25);
-  EXPECT_GT(summary["residual_rms_before_T"].get<double>(), 5 * summary["residual_rms_after_T"].get<double>());
+  EXPECT_FALSE(summary.contains("region_gains"));  // not by default (docs/accuracy.md)
+  EXPECT_GT(summary["residual_rms_before_T"].get<double>(), 3 * summary["residual_rms_after_T"].get<double>());
   const ballchain::Setup calibrated = load_setup(out);  // --setup accepts it
-  EXPECT_EQ(calibrated.region_gains.size(), 25u);
+  EXPECT_TRUE(calibrated.region_gains.empty());
   EXPECT_NEAR(calibrated.world_T_base.translation().z(), 0.152, 0.5e-3);
+  std::remove(out.c_str());
+  // --region-gains: the paper's table (25 distinct shapes) on top.
+  const CliRun with_gains =
+      run("calibrate --setup " + kConfigI + " --data " + d.calib_csv + " --out " + out + " --region-gains");
+  ASSERT_EQ(with_gains.code, 0) << with_gains.err;
+  EXPECT_EQ(lines(with_gains.out).back()["region_gains"], 25);
+  EXPECT_EQ(load_setup(out).region_gains.size(), 25u);
   std::remove(out.c_str());
 
   // Only the gains (the paper's calibration), from the estimate command's view.
   const std::string gains = temp_path("gains.yaml");
   ASSERT_EQ(run("calibrate --setup " + kConfigI + " --data " + d.calib_csv + " --out " + gains + " --fit gains").code, 0);
   EXPECT_EQ(load_setup(gains).chain.moment_Am2[0], load_setup(kConfigI).chain.moment_Am2[0]);
+  EXPECT_EQ(load_setup(gains).region_gains.size(), 25u);
   std::remove(gains.c_str());
 
   // --csv keeps the residual before and after, on every parameter row.
@@ -229,6 +258,85 @@ TEST(CalibrateCli, FitsEverythingByDefaultAndRefusesOneShape) {
   std::remove(one_csv.c_str());
   std::remove(d.tare_csv.c_str());
   std::remove(d.calib_csv.c_str());
+}
+
+// `settings`: one object per allowed (OSR, DIG_FILT), then the
+// recommendation, which is the row with the lowest filtered mean; --csv has
+// the 29 rows with a recommended column.
+TEST(SettingsCli, OneObjectPerAllowedSettingThenTheRecommendation) {
+  const std::string args = "settings --setup " + kConfigI + " --motion sweep --speed-rad-s 2 --runs 1 --duration-s 1.5";
+  const CliRun r = run(args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.err, "");
+  const auto rows = lines(r.out);
+  ASSERT_EQ(rows.size(), 29u + 1u);
+  double best = 1e9;
+  int best_osr = -1, best_dig_filt = -1, recommended = 0;
+  for (std::size_t i = 0; i < 29; ++i) {
+    const auto& row = rows[i];
+    EXPECT_EQ(row["record"], "setting");
+    const int osr = row["osr"], dig_filt = row["dig_filt"];
+    EXPECT_FALSE((osr == 0 && dig_filt < 2) || (osr == 1 && dig_filt == 0)) << osr << " " << dig_filt;
+    const int us = 220 + 360 + 3 * (67 + 64 * (1 << osr) * (2 + (1 << dig_filt))) + 100;
+    EXPECT_EQ(row["measurement_time_us"], us);
+    EXPECT_DOUBLE_EQ(row["frame_rate_hz"].get<double>(), 1e6 / us);
+    for (const char* key : {"sigma_xy_uT", "sigma_z_uT", "per_frame_mean_tip_error_mm", "filtered_mean_tip_error_mm",
+                            "filtered_max_tip_error_mm", "current", "recommended"}) {
+      EXPECT_TRUE(row.contains(key)) << key;
+    }
+    EXPECT_EQ(row["current"].get<bool>(), osr == 0 && dig_filt == 2);
+    recommended += row["recommended"].get<bool>() ? 1 : 0;
+    if (row["filtered_mean_tip_error_mm"].get<double>() < best) {
+      best = row["filtered_mean_tip_error_mm"];
+      best_osr = osr;
+      best_dig_filt = dig_filt;
+    }
+  }
+  EXPECT_EQ(recommended, 1);
+  const auto& rec = rows.back();
+  EXPECT_EQ(rec["record"], "recommendation");
+  EXPECT_EQ(rec["osr"], best_osr);
+  EXPECT_EQ(rec["dig_filt"], best_dig_filt);
+  EXPECT_EQ(rec["filtered_mean_tip_error_mm"].get<double>(), best);
+  EXPECT_EQ(rec["current_osr"], 0);
+  EXPECT_EQ(rec["current_dig_filt"], 2);
+  EXPECT_EQ(rec["setup_yaml"], "settings: {osr: " + std::to_string(best_osr) + ", dig_filt: " +
+                                   std::to_string(best_dig_filt) + "}");
+  EXPECT_EQ(run(args).out, r.out);  // seeded
+
+  const CliRun csv = run(args + " --csv");
+  ASSERT_EQ(csv.code, 0) << csv.err;
+  EXPECT_EQ(csv.out.substr(0, csv.out.find('\n')).rfind("osr,dig_filt,measurement_time_us,frame_rate_hz,", 0), 0u);
+  EXPECT_EQ(std::count(csv.out.begin(), csv.out.end(), '\n'), 1 + 29);
+  {
+    std::stringstream text(csv.out);
+    std::string line;
+    std::getline(text, line);
+    std::vector<std::string> header;
+    for (std::stringstream h(line); std::getline(h, line, ',');) header.push_back(line);
+    const auto column = std::find(header.begin(), header.end(), "recommended") - header.begin();
+    ASSERT_LT(column, static_cast<long>(header.size()));
+    int trues = 0, rows_read = 0;
+    while (std::getline(text, line)) {
+      std::vector<std::string> cells;
+      for (std::stringstream c(line); std::getline(c, line, ',');) cells.push_back(line);
+      ASSERT_EQ(cells.size(), header.size());
+      trues += cells[column] == "true" ? 1 : 0;
+      ++rows_read;
+    }
+    EXPECT_EQ(rows_read, 29);
+    EXPECT_EQ(trues, 1);
+  }
+
+  for (const std::string& bad : {std::string(" --motion wave"), std::string(" --speed-rad-s 0"), std::string(" --runs 0")}) {
+    const CliRun refused = run("settings --setup " + kConfigI + bad);
+    EXPECT_EQ(refused.code, 2) << bad;
+    EXPECT_TRUE(refused.out.empty()) << bad;
+    EXPECT_EQ(std::count(refused.err.begin(), refused.err.end(), '\n'), 1) << refused.err;
+  }
+  const CliRun missing = run("settings --setup /nonexistent.yaml");
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_NE(missing.err.find("/nonexistent.yaml"), std::string::npos);
 }
 
 }  // namespace

@@ -107,13 +107,18 @@ TEST(Tare, RecoversTheBackgroundToTheNoiseOfTheMean) {
   EXPECT_EQ(t.frames, 200);
   for (int j = 0; j < 4; ++j) {
     for (int a = 0; a < 3; ++a) {
-      const double sigma = (a == 2 ? 2.5e-6 : 1.5e-6) / std::sqrt(200.0);
-      EXPECT_NEAR(t.offset_T[j][a], r.truth.sensors[j].offset_T[a], 4 * sigma + 0.1e-6);
-      EXPECT_NEAR(t.std_T[j][a], a == 2 ? 2.5e-6 : 1.5e-6, 0.4e-6);
+      // The MLX90393 datasheet at the firmware default (GAIN_SEL 7, OSR 0,
+      // DIG_FILT 2): 3.04 uT x, y and 4.63 uT z.
+      const double noise = a == 2 ? 4.63e-6 : 3.04e-6;
+      EXPECT_NEAR(t.offset_T[j][a], r.truth.sensors[j].offset_T[a], 4 * noise / std::sqrt(200.0) + 0.1e-6);
+      // The sample standard deviation of 200 readings scatters by sigma / sqrt(2 * 199).
+      EXPECT_NEAR(t.std_T[j][a], noise, 4 * noise / std::sqrt(2 * 199.0));
+      ASSERT_TRUE(t.noise_T[j].has_value());
+      EXPECT_EQ((*t.noise_T[j])[a], t.std_T[j][a]);
     }
   }
   EXPECT_GT(t.rms_before_T, 20e-6);
-  EXPECT_LT(t.rms_after_T, 3e-6);
+  EXPECT_LT(t.rms_after_T, 4.5e-6);
   EXPECT_THROW(compute_tare(r.nominal, {}), CalibrationError);
 }
 
@@ -179,8 +184,10 @@ TEST(Identify, PerturbedRigParametersWithinTheirUncertaintyAndHeldOutAtTheNoiseF
   }
   for (int a = 0; a < 3; ++a) check(id.parameters[i++], r.base_shift_m[a]);
   for (int a = 0; a < 3; ++a) check(id.parameters[i++], r.base_w_rad[a]);
-  EXPECT_LT(id.rms_after_T, 2.5e-6);
-  EXPECT_GT(id.rms_before_T, 3 * id.rms_after_T);
+  // The residual is the datasheet noise at the firmware default: RMS over
+  // the axes of 3.04, 3.04, 4.63 uT = 3.65 uT.
+  EXPECT_NEAR(id.rms_after_T, std::sqrt((2 * 3.04 * 3.04 + 4.63 * 4.63) / 3) * 1e-6, 0.1e-6);
+  EXPECT_GT(id.rms_before_T, 2 * id.rms_after_T);
 
   const double L = r.nominal.chain.length_m();
   const HeldOut uncalibrated = held_out(r.nominal, rig, 40, 10, 99);
@@ -189,39 +196,56 @@ TEST(Identify, PerturbedRigParametersWithinTheirUncertaintyAndHeldOutAtTheNoiseF
   const HeldOut gains_only = held_out(paper, rig, 40, 10, 99);
   const HeldOut oracle = held_out(rig.truth(), rig, 40, 10, 99);  // the true model: the noise floor
   const HeldOut calibrated = held_out(id.setup, rig, 40, 10, 99);
+  // The identified model plus the paper's region gains fitted to the same
+  // calibration frames (what `calibrate` wrote by default before; now
+  // --region-gains): the gains are 1 / max |residual|, i.e. fitted to the
+  // noise once the model is right.
+  ballchain::Setup identified_gains = id.setup;
+  identified_gains.region_gains = compute_region_gains(id.setup, frames);
+  const HeldOut calibrated_gains = held_out(identified_gains, rig, 40, 10, 99);
+  const HeldOut calibrated_gains_single = held_out(identified_gains, rig, 40, 1, 99);
   const HeldOut calibrated_30 = held_out(id.setup, rig, 40, 30, 99);
+  const HeldOut calibrated_60 = held_out(id.setup, rig, 40, 60, 99);
   const HeldOut calibrated_single = held_out(id.setup, rig, 40, 1, 99);
   const HeldOut oracle_single = held_out(rig.truth(), rig, 40, 1, 99);
   std::cout << "held-out tip error, % of L = " << L * 1e3 << " mm (mean / max), 10-frame averages:\n"
             << "  uncalibrated (nominal, no tare): " << uncalibrated.mean_pct << " / " << uncalibrated.max_pct << "\n"
             << "  paper (tare + region gains, Algorithm 1): " << gains_only.mean_pct << " / " << gains_only.max_pct << "\n"
             << "  ballchain (identified model): " << calibrated.mean_pct << " / " << calibrated.max_pct << "\n"
+            << "  ballchain + region gains: " << calibrated_gains.mean_pct << " / " << calibrated_gains.max_pct << "\n"
             << "  true model (noise floor): " << oracle.mean_pct << " / " << oracle.max_pct << "\n"
             << "  ballchain, 30-frame averages: " << calibrated_30.mean_pct << " / " << calibrated_30.max_pct << "\n"
+            << "  ballchain, 60-frame averages: " << calibrated_60.mean_pct << " / " << calibrated_60.max_pct << "\n"
             << "  ballchain, single frames: " << calibrated_single.mean_pct << " / " << calibrated_single.max_pct << "\n"
+            << "  ballchain + region gains, single frames: " << calibrated_gains_single.mean_pct << " / "
+            << calibrated_gains_single.max_pct << "\n"
             << "  true model, single frames: " << oracle_single.mean_pct << " / " << oracle_single.max_pct << "\n";
   EXPECT_GT(uncalibrated.mean_pct, 10.0);  // tens of percent of L
-  EXPECT_LT(calibrated.mean_pct, gains_only.mean_pct / 4);
+  EXPECT_LT(calibrated.mean_pct, gains_only.mean_pct / 3);
   // At the noise floor: within 10 % of what the true model gives (same
-  // shapes, same noise draws; documented: within 5 %).
+  // shapes, same noise draws).
   EXPECT_LT(calibrated.mean_pct, 1.1 * oracle.mean_pct);
-  // The issue's target (paper: 2.9 % mean, 11.2 % max), on a static shape
-  // averaged over 30 frames (0.09 s at the firmware's 340 frames/s): the
-  // single-frame MLX90393 noise floor of Config I is above it (docs/accuracy.md).
-  EXPECT_LE(calibrated_30.mean_pct, 0.5);
-  EXPECT_LE(calibrated_30.max_pct, 1.5);
-  // Single frames at the firmware's fastest setting do not meet the target,
+  // Region gains on top of the identified model: worse on these averages
+  // (documented 1.14 against 0.97 %; RegionGains.OnAnIdentifiedModel* over
+  // ten calibrations).
+  EXPECT_GT(calibrated_gains.mean_pct, calibrated.mean_pct);
+  // The issue's target (mean <= 0.5 %, max <= 1.5 % of L) on a static shape:
+  // 60-frame averages (0.12 s at 492 frames/s) meet the mean on this rig
+  // (documented 0.41 %; 30 frames: 0.50 %) but not the max (1.80 %).
+  EXPECT_LE(calibrated_60.mean_pct, 0.5);
+  EXPECT_GT(calibrated_60.max_pct, 1.5);
+  // Single frames at the firmware's default setting do not meet the target,
   // and the true model does not either: the sensor noise is the floor. The
   // held-out runs draw the same shapes and the same noise for every setup,
   // so calibrated and true model differ by the model error alone (< 10 %).
-  // Documented (docs/accuracy.md): 2.07 / 7.96 %. Margins: room for another
+  // Documented (docs/accuracy.md): 3.88 / 15.0 %. Margins: room for another
   // draw of the 40 shapes (their mean scatters as the errors' spread /
   // sqrt(40)); the max of 40 is a tail statistic, so it gets 30 %.
   EXPECT_GT(oracle_single.mean_pct, 4 * 0.5);
   EXPECT_GT(oracle_single.max_pct, 4 * 1.5);
   EXPECT_LT(calibrated_single.mean_pct, 1.1 * oracle_single.mean_pct);
-  EXPECT_NEAR(calibrated_single.mean_pct, 2.07, 0.25 * 2.07);
-  EXPECT_NEAR(calibrated_single.max_pct, 7.96, 0.3 * 7.96);
+  EXPECT_NEAR(calibrated_single.mean_pct, 3.88, 0.25 * 3.88);
+  EXPECT_NEAR(calibrated_single.max_pct, 15.0, 0.3 * 15.0);
 }
 
 // The rig of the issue plus sensors off their drawing by 0.1-0.5 mm and
@@ -304,8 +328,8 @@ TEST(Identify, SensorPosesMoveTowardTheTruthWithinTheirUncertainty) {
             << std::sqrt(rotation_after / 4) / kDeg << " deg\n";
   EXPECT_LT(position_after, 0.5 * position_before);
   EXPECT_LT(rotation_after, 0.5 * rotation_before);
-  // The calibrated setup explains the data to the noise (1.9 uT RMS).
-  EXPECT_LT(id.rms_after_T, 2.0e-6);
+  // The calibrated setup explains the data to the noise (3.65 uT RMS).
+  EXPECT_LT(id.rms_after_T, 3.8e-6);
 }
 
 TEST(Identify, ResidualReportIsOfTheDataAloneAndMatchesTheSetups) {
@@ -407,6 +431,56 @@ TEST(Identify, RefusesFramesAtOneShapeNamingWhatItCannotIdentify) {
   moment_only.offsets = moment_only.base_position = moment_only.base_orientation = false;
   EXPECT_NO_THROW(identify_model(r.nominal, frames, moment_only));
   EXPECT_THROW(identify_model(r.nominal, {}), CalibrationError);
+}
+
+// Region gains K_k = diag(e_M)^-1 fitted, on an identified model, to the
+// calibration frames: with the model right, e_M is the largest of a few
+// noise draws per channel, so the gains are noisy channel weights. Ten
+// calibrations of the rig (seeds 1..10), 200 held-out shapes each.
+struct GainsComparison {
+  double identified_pct = 0, with_gains_pct = 0;  // mean over the calibrations
+  int gains_worse = 0, calibrations = 0;
+};
+
+GainsComparison compare_gains(int samples_per_fixture, int frames_per_estimate) {
+  GainsComparison c;
+  for (std::uint64_t seed = 1; seed <= 10; ++seed) {
+    Rig r;
+    const SimulatedRig rig = r.build(RigErrorModel());
+    std::mt19937_64 rng(seed);
+    const ballchain::Setup tare = tared(r.nominal, rig, rng);
+    const std::vector<LabelledFrame> frames = grid_frames(rig, rng, samples_per_fixture);
+    const IdentifyResult id = identify_model(tare, frames);
+    ballchain::Setup gains = id.setup;
+    gains.region_gains = compute_region_gains(id.setup, frames);
+    const double a = held_out(id.setup, rig, 200, frames_per_estimate, seed + 7).mean_pct;
+    const double b = held_out(gains, rig, 200, frames_per_estimate, seed + 7).mean_pct;
+    c.identified_pct += a / 10;
+    c.with_gains_pct += b / 10;
+    c.gains_worse += b > a;
+    ++c.calibrations;
+  }
+  std::cout << samples_per_fixture << " calibration frames a fixture, " << frames_per_estimate
+            << "-frame estimates: identified " << c.identified_pct << " % of L, with region gains " << c.with_gains_pct
+            << " %, gains worse in " << c.gains_worse << " of " << c.calibrations << "\n";
+  return c;
+}
+
+TEST(RegionGains, OnAnIdentifiedModelFittedToTheNoiseTheyMakeHeldOutErrorWorse) {
+  // The paper's protocol: 10 frames a fixture. Documented: 1.191 against
+  // 1.275 % of L, worse in 10 of 10.
+  const GainsComparison paper = compare_gains(10, 10);
+  EXPECT_GT(paper.with_gains_pct, paper.identified_pct);
+  EXPECT_GE(paper.gains_worse, 8);
+  // With 40 frames a fixture the maximum settles near a fixed multiple of
+  // each channel's sigma and the gains become ~1 / sigma weights, which the
+  // estimator already applies (the noise model, channel_noise.hpp): they
+  // still do not help. Documented: 3.032 against 3.097 %, worse in 9 of 10.
+  // (With uniform weights, before the estimator weighed by sigma, they did:
+  // 3.229 against 3.098 %.)
+  const GainsComparison many = compare_gains(40, 1);
+  EXPECT_GT(many.with_gains_pct, many.identified_pct);
+  EXPECT_GE(many.gains_worse, 7);
 }
 
 }  // namespace

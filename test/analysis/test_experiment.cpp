@@ -1,6 +1,8 @@
-// The simulated experiment: a perfect rig gives no error; the paper's method
-// on the default error model lands at the paper's measured level (mean
-// 1.5-2.2 mm); one-source runs name a dominant source.
+// The simulated experiment: a perfect rig gives no error; on the default
+// error model (MLX90393 datasheet noise at the firmware's setting and
+// ~492 frames/s) the paper's method lands at the paper's measured level
+// (mean 1.5-2.2 mm per frame), the filter and smoother beat per-frame
+// estimates, and one-source runs name a dominant source.
 
 #include <gtest/gtest.h>
 
@@ -14,7 +16,13 @@ namespace {
 
 ballchain::Setup config_I() { return load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml"); }
 
-TEST(Experiment, PerfectRigGivesNoError) {
+void print(const std::string& what, const EstimatorErrors& e) {
+  std::cout << what << ": per frame " << e.per_frame.mean_m * 1e3 << " / " << e.per_frame.max_m * 1e3 << " mm, filtered "
+            << e.filtered.mean_m * 1e3 << " / " << e.filtered.max_m * 1e3 << " mm, smoothed " << e.smoothed.mean_m * 1e3
+            << " / " << e.smoothed.max_m * 1e3 << " mm (" << e.per_frame.count << " frames)\n";
+}
+
+TEST(Experiment, PerfectRigGivesNoErrorAndTheStreamHoldsAtEachFixture) {
   ExperimentOptions o;
   o.errors = RigErrorModel::none();
   o.rigs = 1;
@@ -23,36 +31,59 @@ TEST(Experiment, PerfectRigGivesNoError) {
   o.per_source = false;
   const ExperimentResult r = run_experiment(config_I(), o);
   ASSERT_EQ(r.planes.size(), 4u);
-  for (const PlaneResult& p : r.planes) EXPECT_LT(p.max_tip_error_m, 1e-6) << p.method << " " << p.plane_deg;
-  EXPECT_EQ(r.planes[0].estimates, 3 * 7 * 2);  // phi = 0, 180, 360
-  EXPECT_EQ(r.planes[1].estimates, 2 * 7 * 2);  // phi = 90, 270
+  for (const PlaneResult& p : r.planes) {
+    print(p.method + " plane " + std::to_string(static_cast<int>(p.plane_deg)), p.errors);
+    EXPECT_LT(p.errors.per_frame.max_m, 1e-6) << p.method << " " << p.plane_deg;
+    // The filter is told the datasheet noise and lags the moves a little; at
+    // the holds it settles to well under a millimetre.
+    EXPECT_LT(p.errors.filtered.mean_m, 0.2e-3) << p.method << " " << p.plane_deg;
+  }
+  // Firmware default OSR 0, DIG_FILT 2: 2033 us a frame.
+  EXPECT_DOUBLE_EQ(r.frame_period_s, 2033e-6);
+  // Hold frames: 0.2 s at each fixture, 1 / 2033 us (+-20 us jitter, mean 0):
+  // 98 or 99 a fixture; plane 0 has phi = 0, 180, 360 (21 fixtures), 90 has 14.
+  const double per_fixture = 0.2 / 2033e-6;
+  EXPECT_NEAR(r.planes[0].errors.per_frame.count, 21 * per_fixture, 21 * 2.0);
+  EXPECT_NEAR(r.planes[1].errors.per_frame.count, 14 * per_fixture, 14 * 2.0);
+  EXPECT_EQ(r.planes[0].errors.filtered.count, r.planes[0].errors.per_frame.count);
+  ASSERT_EQ(r.moves.size(), 2u);
+  EXPECT_GT(r.moves[0].errors.per_frame.count, 0);
   ASSERT_EQ(r.shapes.size(), 2u * 35u);
   EXPECT_EQ(r.shapes[0].true_ball_m.cols(), 10);
+  EXPECT_EQ(r.shapes[0].filtered_ball_m.cols(), 10);
 }
 
-TEST(Experiment, DefaultErrorModelAndDominantSource) {
+TEST(Experiment, DefaultErrorModelFilteredAndDominantSource) {
   ExperimentOptions o;
   o.rigs = 3;
   const ExperimentResult r = run_experiment(config_I(), o);
   for (const PlaneResult& p : r.planes) {
-    std::cout << p.method << " plane " << p.plane_deg << ": mean " << p.mean_tip_error_m * 1e3 << " mm ("
-              << p.mean_tip_error_pct << " %), max " << p.max_tip_error_m * 1e3 << " mm\n";
-    EXPECT_GT(p.mean_tip_error_m, 0.3e-3);
-    EXPECT_LT(p.mean_tip_error_m, 4e-3);
+    print(p.method + " plane " + std::to_string(static_cast<int>(p.plane_deg)), p.errors);
+    EXPECT_GT(p.errors.per_frame.mean_m, 0.3e-3);
+    EXPECT_LT(p.errors.per_frame.mean_m, 4e-3);
+    // The filter averages the noise at each hold: better than per frame.
+    EXPECT_LT(p.errors.filtered.mean_m, p.errors.per_frame.mean_m);
+    EXPECT_LT(p.errors.smoothed.mean_m, p.errors.per_frame.mean_m);
   }
-  for (const SourceResult& s : r.sources) {
-    std::cout << "  only " << s.source << " (" << s.method << "): mean " << s.mean_tip_error_m * 1e3 << " mm\n";
-  }
+  for (const MoveResult& m : r.moves) print(m.method + " moves", m.errors);
+  for (const SourceResult& s : r.sources) print("  only " + s.source + " (" + s.method + ")", s.errors);
   EXPECT_EQ(r.sources.size(), 2 * RigErrorModel::source_names().size());
-  EXPECT_FALSE(r.dominant_source_paper.empty());
-  EXPECT_FALSE(r.dominant_source_ballchain.empty());
-  // Identification removes the base pose error the paper's method keeps.
+  ASSERT_EQ(r.dominant.size(), 4u);
+  for (const DominantSource& d : r.dominant) {
+    std::cout << "dominant " << d.method << " " << d.estimator << ": " << d.source << "\n";
+    EXPECT_FALSE(d.source.empty());
+  }
+  // Identification removes the base pose error the paper's method keeps;
+  // the filter removes most of the noise.
   for (const SourceResult& s : r.sources) {
     if (s.source == "base_pose" && s.method == "ballchain") {
-      EXPECT_LT(s.mean_tip_error_m, 0.1e-3);
+      EXPECT_LT(s.errors.per_frame.mean_m, 0.1e-3);
     }
     if (s.source == "base_pose" && s.method == "paper") {
-      EXPECT_GT(s.mean_tip_error_m, 0.5e-3);
+      EXPECT_GT(s.errors.per_frame.mean_m, 0.5e-3);
+    }
+    if (s.source == "sensor_noise") {
+      EXPECT_LT(s.errors.filtered.mean_m, 0.4 * s.errors.per_frame.mean_m) << s.method;
     }
   }
 }

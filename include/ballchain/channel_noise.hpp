@@ -1,0 +1,34 @@
+#pragma once
+// The noise model of a setup's channels: each sensor's measured noise
+// (`noise_T`, written by `ballchain_analyze tare`) when the setup has it, else
+// its measurement settings (its `settings:`, or the firmware defaults
+// GAIN_SEL 7, OSR 0, DIG_FILT 2) through the datasheet table of
+// sensor_noise.hpp: (x, y, z) = (xy, xy, z).
+// One definition for the estimator's weights and the filter's noise.
+
+#include <Eigen/Core>
+
+#include "ballchain/sensor_noise.hpp"
+#include "ballchain/setup.hpp"
+
+namespace ballchain {
+
+/// Per-channel noise sigma, tesla (3m entries, sensor-major x, y, z).
+inline Eigen::VectorXd channel_sigma_T(const Setup& setup) {
+  Eigen::VectorXd sigma(setup.num_channels());
+  for (int j = 0; j < setup.num_sensors(); ++j) {
+    if (setup.sensors[j].noise_T) {
+      sigma.segment<3>(3 * j) = *setup.sensors[j].noise_T;
+      continue;
+    }
+    SensorNoise n = default_sensor_noise_T();
+    if (setup.sensors[j].settings) {
+      const SensorSettings& s = *setup.sensors[j].settings;
+      n = sensor_noise_T(s.gain_sel, s.osr, s.dig_filt);
+    }
+    sigma.segment<3>(3 * j) = Eigen::Vector3d(n.sigma_xy_T, n.sigma_xy_T, n.sigma_z_T);
+  }
+  return sigma;
+}
+
+}  // namespace ballchain
