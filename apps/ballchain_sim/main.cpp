@@ -47,6 +47,7 @@
 #include "ballchain/chain_kinematics.hpp"
 #include "ballchain/field_model.hpp"
 #include "ballchain/lcm/convert.hpp"
+#include "ballchain/sensor_noise.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/wire.h"
 
@@ -61,9 +62,7 @@ struct SimSensor {
   std::uint8_t address = 0;
   std::uint8_t gain_sel = 7, hallconf = 0xC, res[3] = {0, 0, 0}, osr = 0, dig_filt = 2;
   /// The datasheet conversion sequence at these settings, us.
-  int period_us() const {
-    return 220 + 360 + 3 * (67 + 64 * (1 << osr) * (2 + (1 << dig_filt))) + 100;
-  }
+  int period_us() const { return ballchain::mlx90393_measurement_time_us(osr, dig_filt); }
 };
 
 // The settings fields of a DATA sample or an INFO sensor entry (same names).

@@ -14,6 +14,7 @@
 
 #include "ballchain/atomic_file.hpp"
 #include "ballchain/dipole.hpp"
+#include "ballchain/sensor_noise.hpp"
 #include "ballchain/field_model.hpp"
 
 namespace ballchain {
@@ -23,9 +24,7 @@ double sphere_moment_Am2(double remanence_T, double diameter_m) {
   return remanence_T * volume_m3 / kMu0;
 }
 
-int SensorSettings::period_us() const {
-  return 220 + 360 + 3 * (67 + 64 * (1 << osr) * (2 + (1 << dig_filt))) + 100;
-}
+int SensorSettings::period_us() const { return mlx90393_measurement_time_us(osr, dig_filt); }
 
 std::string sensor_settings_problem(const SensorSettings& s) {
   auto range = [](const char* name, int v, int hi) {
@@ -39,9 +38,7 @@ std::string sensor_settings_problem(const SensorSettings& s) {
   }
   if (s.osr < 0 || s.osr > 3) return range("OSR", s.osr, 3);
   if (s.dig_filt < 0 || s.dig_filt > 7) return range("DIG_FILT", s.dig_filt, 7);
-  // MLX90393 datasheet: at HALLCONF 0xC, OSR 0 needs DIG_FILT >= 2 and OSR 1
-  // needs DIG_FILT >= 1.
-  if ((s.osr == 0 && s.dig_filt < 2) || (s.osr == 1 && s.dig_filt < 1)) {
+  if (!mlx90393_allowed_at_hallconf_0xC(s.osr, s.dig_filt)) {
     return "OSR " + std::to_string(s.osr) + " with DIG_FILT " + std::to_string(s.dig_filt) +
            " is not allowed at HALLCONF 0xC (MLX90393 datasheet: OSR 0 needs DIG_FILT >= 2, OSR 1 needs "
            "DIG_FILT >= 1)";
