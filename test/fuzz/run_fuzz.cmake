@@ -1,5 +1,9 @@
-# Writes the golden frames (hex text) into a binary seed corpus, then runs
-# the fuzzer for RUNS executions. Fails on any crash or sanitizer report.
+# Writes the golden frames (hex text) into a fresh binary seed corpus, then
+# runs the fuzzer for RUNS executions (at most 60 s). Fails on any crash or
+# sanitizer report. Fresh each time: libFuzzer adds the inputs it finds to
+# the corpus directory, and a corpus that grew over earlier runs made each
+# run slower than the last.
+file(REMOVE_RECURSE ${CORPUS})
 file(MAKE_DIRECTORY ${CORPUS})
 file(GLOB hex_files ${GOLDEN}/*.hex)
 foreach(f ${hex_files})
@@ -22,7 +26,7 @@ foreach(f ${hex_files})
   endforeach()
   file(WRITE ${CORPUS}/${name}.bin "${out}")
 endforeach()
-execute_process(COMMAND ${FUZZER} -runs=${RUNS} -max_len=1024 -print_final_stats=1 ${CORPUS}
+execute_process(COMMAND ${FUZZER} -runs=${RUNS} -max_total_time=60 -max_len=1024 -print_final_stats=1 ${CORPUS}
                 RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
 string(REGEX MATCH "stat::number_of_executed_units: *[0-9]+" execs "${err}")
 message(STATUS "fuzz_wire_decoder: ${execs}")
