@@ -18,7 +18,9 @@ std::string write_text(const std::string& name, const std::string& text) {
 }
 
 void expect_csv_error(const std::string& text, const std::string& message) {
-  const std::string path = write_text("bad.csv", text);
+  // One file per test: ctest runs the tests of this program in parallel.
+  const std::string path =
+      write_text(std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "_bad.csv", text);
   try {
     read_field_csv(path, 1);
     ADD_FAILURE() << "no error, expected: " << message;
