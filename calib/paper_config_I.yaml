@@ -1,6 +1,6 @@
 # Config I of the paper: the chain hangs 150 mm above the array and points at it.
 # Pittiglio, Donder, Dupont, "Continuum Robot Shape Estimation Using Magnetic
-# Ball Chains"; DESIGN.md section 2. SI units: m, T, A m^2. Rotations are
+# Ball Chains"; docs/design.md section 2. SI units: m, T, A m^2. Rotations are
 # given as three rows.
 name: paper_config_I
 chain:

@@ -1,7 +1,7 @@
 # Config II of the paper: the straight chain runs parallel to the sensor plane, 150 mm above it;
 # phi = 0 bends toward the sensors, phi = 180 deg away.
 # Pittiglio, Donder, Dupont, "Continuum Robot Shape Estimation Using Magnetic
-# Ball Chains"; DESIGN.md section 2. SI units: m, T, A m^2. Rotations are
+# Ball Chains"; docs/design.md section 2. SI units: m, T, A m^2. Rotations are
 # given as three rows.
 name: paper_config_II
 chain:

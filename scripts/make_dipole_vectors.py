@@ -4,7 +4,7 @@
 The field of a uniformly magnetised sphere is computed with magpylib
 (magpylib.magnet.Sphere), which is an implementation independent of ballchain.
 Outside the sphere that field is exactly the point-dipole field of
-DESIGN.md section 1, so the vectors check ballchain's dipole model.
+docs/design.md section 1, so the vectors check ballchain's dipole model.
 
 Output: test/data/dipole_magpylib.csv, one case per row:
 

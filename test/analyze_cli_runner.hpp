@@ -1,6 +1,6 @@
 #pragma once
 // Runs ballchain_analyze as a real process for the CLI contract tests
-// (DESIGN.md section 7): exit code, stdout and stderr, with temporary files
+// (docs/design.md section 7): exit code, stdout and stderr, with temporary files
 // unique to this process (ctest runs test cases as parallel processes).
 
 #include <gtest/gtest.h>

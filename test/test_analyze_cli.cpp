@@ -1,4 +1,4 @@
-// ballchain_analyze's command-line contract (DESIGN.md section 7), run as a
+// ballchain_analyze's command-line contract (docs/design.md section 7), run as a
 // real process: JSON shape and values, exit codes, one-line errors.
 
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// Field CSV (DESIGN.md section 4): round trip, unlabelled rows, missing
+// Field CSV (docs/design.md section 4): round trip, unlabelled rows, missing
 // readings as NaN, and every malformed line reported with file and line.
 
 #include "ballchain/field_csv.hpp"

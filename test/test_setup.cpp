@@ -1,4 +1,4 @@
-// ballchain::Setup files: the paper's setups load with DESIGN.md's numbers; every
+// ballchain::Setup files: the paper's setups load with docs/design.md's numbers; every
 // malformed or incomplete file fails with one line naming file and field.
 
 #include "ballchain/dipole.hpp"

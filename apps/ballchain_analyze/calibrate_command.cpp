@@ -1,6 +1,6 @@
 // `calibrate`: labelled frames at known shapes -> model identification
 // (moment scale, per-sensor offsets, base pose), and with --region-gains the
-// paper's region gains, written into a complete setup file (DESIGN.md
+// paper's region gains, written into a complete setup file (docs/design.md
 // sections 4 and 7). No region gains by default: on an identified model they
 // make held-out tip error worse (docs/accuracy.md).
 

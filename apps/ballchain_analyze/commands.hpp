@@ -1,7 +1,7 @@
 #pragma once
 // Subcommands of ballchain_analyze. Each add_*_command registers its options
 // on `app` and, when chosen, sets `run` to the work it does; run returns the
-// process exit code (DESIGN.md section 7: 2 bad usage or input, 1 runtime).
+// process exit code (docs/design.md section 7: 2 bad usage or input, 1 runtime).
 
 #include <CLI/CLI.hpp>
 #include <functional>

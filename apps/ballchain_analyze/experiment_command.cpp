@@ -2,7 +2,7 @@
 // fixtures) on rigs drawn from a stated error model, read at the MLX90393
 // datasheet noise of the setup's settings and frame rate; the paper's method
 // and ballchain's side by side, per plane, per frame, filtered and smoothed,
-// and which error source dominates (DESIGN.md section 7, docs/accuracy.md).
+// and which error source dominates (docs/design.md section 7, docs/accuracy.md).
 
 #include <iostream>
 

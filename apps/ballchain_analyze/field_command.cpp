@@ -1,4 +1,4 @@
-// `field`: the model's prediction for one shape (DESIGN.md section 7).
+// `field`: the model's prediction for one shape (docs/design.md section 7).
 
 #include <iostream>
 

@@ -1,5 +1,5 @@
 // ballchain_analyze: the model, the estimator, the paper's analyses and
-// calibration from the command line. Contract: DESIGN.md section 7.
+// calibration from the command line. Contract: docs/design.md section 7.
 
 #include <CLI/CLI.hpp>
 #include <exception>

@@ -1,5 +1,5 @@
 // `observability`: chi = sigma_min / sigma_max of J over the (phi, psi) grid
-// (DESIGN.md sections 2 and 7).
+// (docs/design.md sections 2 and 7).
 
 #include <iostream>
 

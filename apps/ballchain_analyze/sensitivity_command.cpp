@@ -1,5 +1,5 @@
 // `sensitivity`: the paper's Monte Carlo of tip error against noise level
-// (DESIGN.md sections 2 and 7). Progress on stderr.
+// (docs/design.md sections 2 and 7). Progress on stderr.
 
 #include <iostream>
 
@@ -34,7 +34,7 @@ void add_sensitivity_command(CLI::App& app, Runner& run) {
       ->capture_default_str();
   sub->add_option("--seed", options->seed, "Random seed (results are reproducible)")->capture_default_str();
   sub->add_option("--noise-reference", options->reference,
-                  "norm: sigma = pct/300 |q| on every channel (DESIGN.md); channel: pct/300 |q_i| per channel")
+                  "norm: sigma = pct/300 |q| on every channel (docs/design.md); channel: pct/300 |q_i| per channel")
       ->check(CLI::IsMember({"norm", "channel"}))
       ->capture_default_str();
   sub->add_flag("--quiet", options->quiet, "No progress on stderr");

@@ -1,6 +1,6 @@
 // `tare`: frames with the chain absent -> per-sensor background offsets and
 // each channel's noise (its standard deviation, `noise_T`), written into a
-// complete setup file (DESIGN.md sections 4 and 7, docs/setup.md).
+// complete setup file (docs/design.md sections 4 and 7, docs/setup.md).
 
 #include <iostream>
 

@@ -1,6 +1,6 @@
 // ballchain_server: reads the sensor board, estimates the chain's shape and
 // publishes BALLCHAIN_RAW, BALLCHAIN_SHAPE and BALLCHAIN_STATUS on LCM
-// (DESIGN.md section 6, docs/host.md).
+// (docs/design.md section 6, docs/host.md).
 //
 // Exit codes: 0 clean stop (SIGINT/SIGTERM, end of a replay); 1 runtime
 // failure (device cannot be opened, LCM cannot start); 2 bad usage or setup.

@@ -2,7 +2,7 @@
 // The paper's analyses, and a simulated rig to run its experiment on.
 //
 // - observability_grid: chi = sigma_min / sigma_max of J = dq/dgamma over a
-//   (phi, psi) grid (DESIGN.md section 2, the paper's Fig. 3).
+//   (phi, psi) grid (docs/design.md section 2, the paper's Fig. 3).
 // - sensitivity_analysis: the paper's Monte Carlo: Gaussian noise of
 //   sigma = noise_pct / 3 % of the field on every channel, cold-start
 //   estimates, max and mean tip error in % of the chain length.
@@ -72,7 +72,7 @@ enum class NoiseReference {
   /// sigma_i = noise_pct / 300 * |q_i|, each channel its own magnitude.
   kChannel,
   /// sigma = noise_pct / 300 * |q| (the Euclidean norm of all 3m channels),
-  /// the same on every channel: DESIGN.md's literal reading.
+  /// the same on every channel: docs/design.md's literal reading.
   kFieldNorm,
 };
 

@@ -1,5 +1,5 @@
 #pragma once
-// Calibration of a rig (DESIGN.md section 4):
+// Calibration of a rig (docs/design.md section 4):
 //
 // - compute_tare: frames with the chain absent -> per-sensor background
 //   offsets (mean), subtracted before estimation, and each channel's noise
@@ -92,7 +92,7 @@ struct IdentifyOptions {
   bool offsets = true;         // per-sensor offsets o_j
   bool base_position = true;   // dp
   bool base_orientation = true;  // w
-  /// Sensor poses (beyond DESIGN.md section 4): a position and a rotation
+  /// Sensor poses (beyond docs/design.md section 4): a position and a rotation
   /// correction per sensor, each with a Gaussian prior (a common motion of
   /// all sensors equals a base motion, so without priors they are not
   /// identifiable); the base correction then gets a weak prior too.

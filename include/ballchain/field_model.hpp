@@ -9,7 +9,7 @@
 // dB = J_B_r (-dp_k) + J_B_m (mu_k dt_k), accumulated ball by ball, so an
 // evaluation needs no storage beyond its outputs and never allocates when
 // they are fixed-size or preallocated. Templated on the scalar of gamma so
-// ceres::Jet can check the Jacobian. See DESIGN.md section 1.
+// ceres::Jet can check the Jacobian. See docs/design.md section 1.
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>

@@ -1,6 +1,6 @@
 # Tests of the analyses and calibration (include/ballchain/analysis.hpp,
 # calibration.hpp) and of their ballchain_analyze subcommands. References:
-# the paper's numbers (DESIGN.md section 2) and synthetic truth generated
+# the paper's numbers (docs/design.md section 2) and synthetic truth generated
 # inside each test with fixed seeds.
 
 ballchain_test(test_observability LABELS analysis)

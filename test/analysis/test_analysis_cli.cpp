@@ -1,5 +1,5 @@
 // ballchain_analyze observability, sensitivity, experiment, tare, calibrate:
-// the DESIGN.md section 7 contract (JSON lines, --csv, exit codes, one-line
+// the docs/design.md section 7 contract (JSON lines, --csv, exit codes, one-line
 // errors naming the file, no partial output files) end to end.
 
 #include <gtest/gtest.h>

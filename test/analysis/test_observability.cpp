@@ -1,5 +1,5 @@
 // Observability chi = sigma_min / sigma_max of J over (phi, psi), against the
-// paper's statements for both setups (DESIGN.md section 2), and chi against
+// paper's statements for both setups (docs/design.md section 2), and chi against
 // an independent numeric-difference Jacobian.
 
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// The paper's Monte Carlo (DESIGN.md section 2) on Config I: 0 % noise gives
+// The paper's Monte Carlo (docs/design.md section 2) on Config I: 0 % noise gives
 // 0, the error does not depend on psi or phi, 5 % noise stays within 5 % of
 // L, and the error grows linearly with the noise level.
 
@@ -46,7 +46,7 @@ TEST_F(PaperRun, NoNoiseGivesNoError) {
 }
 
 TEST_F(PaperRun, FivePercentNoiseStaysWithinFivePercentOfTheLength) {
-  // DESIGN.md's reading (sigma = 5/3 % of |q| on every channel), seed 7:
+  // docs/design.md's reading (sigma = 5/3 % of |q| on every channel), seed 7:
   // every configuration's maximum over its 100 samples is within 5 % of L
   // (the model gives 2.8-4.7 %). That maximum is a tail statistic: other
   // seeds put 1-2 of the 39 configurations at 5.3-5.6 % (docs/analyses.md),

@@ -1,7 +1,7 @@
 #pragma once
 // Adapters between ballchain's types and its LCM messages (package ballchain,
 // lcmtypes/ballchain/*.lcm). The estimator core never sees LCM; this is the
-// only place that knows both (DESIGN.md section 6).
+// only place that knows both (docs/design.md section 6).
 
 #include <cstdint>
 #include <string>
