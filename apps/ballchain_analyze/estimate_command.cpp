@@ -95,10 +95,16 @@ void add_estimate_command(CLI::App& app, Runner& run) {
         const std::vector<double> t = sample_times(samples, options->rate_hz);
         std::vector<Eigen::VectorXd> q(samples.size());
         for (std::size_t row = 0; row < samples.size(); ++row) q[row] = samples[row].field_T;
-        std::vector<FilterEstimate> filtered;
-        const std::vector<FilterEstimate> smoothed = filter_and_smooth<>(setup, q, t, FilterOptions(), &filtered);
-        const std::vector<FilterEstimate>& rows = options->smooth ? smoothed : filtered;
-        for (std::size_t row = 0; row < rows.size(); ++row) write_row(row, filter_to_json(rows[row]), rows[row].shape.tip_m);
+        if (options->smooth) {
+          const std::vector<FilterEstimate> rows = filter_and_smooth<>(setup, q, t);
+          for (std::size_t row = 0; row < rows.size(); ++row) write_row(row, filter_to_json(rows[row]), rows[row].shape.tip_m);
+          return 0;
+        }
+        ShapeFilter<> filter(setup);  // --filter: forward only, each row as it comes
+        for (std::size_t row = 0; row < samples.size(); ++row) {
+          const FilterEstimate f = filter.update(q[row], t[row]);
+          write_row(row, filter_to_json(f), f.shape.tip_m);
+        }
         return 0;
       }
       ShapeEstimator<> estimator(setup);

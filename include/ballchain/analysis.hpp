@@ -6,7 +6,7 @@
 // - sensitivity_analysis: the paper's Monte Carlo: Gaussian noise of
 //   sigma = noise_pct / 3 % of the field on every channel, cold-start
 //   estimates, max and mean tip error in % of the chain length.
-// - datasheet_noise_T / reading_noise_T / reading_lsb_T: each channel's
+// - reading_lsb_T (noise: datasheet_noise_T / channel_sigma_T in channel_noise.hpp): each channel's
 //   MLX90393 noise (datasheet, sensor_noise.hpp, at the sensor's settings;
 //   or the noise `tare` measured) and LSB.
 // - RigErrorModel / SimulatedRig: a rig whose truth differs from its setup
@@ -35,6 +35,7 @@
 #include <string>
 #include <vector>
 
+#include "ballchain/channel_noise.hpp"
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
 
@@ -102,17 +103,6 @@ std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const Sensi
 // ---------------------------------------------------------------------------
 // Sensor noise of a setup
 
-/// Per channel (3m, sensor-major x, y, z): the MLX90393 datasheet's RMS
-/// noise at each sensor's settings (sensor_noise_T(gain_sel, osr, dig_filt);
-/// the firmware default GAIN_SEL 7, OSR 0, DIG_FILT 2 when the setup names
-/// none: 3.04 / 4.63 uT), tesla. Ignores a measured noise_T. The datasheet's
-/// figures do not state their HALLCONF (sensor_noise.hpp).
-Eigen::VectorXd datasheet_noise_T(const Setup& setup);
-/// Per channel: a sensor's measured noise_T (written by `tare`) when it has
-/// one, else datasheet_noise_T: channel_sigma_T (channel_noise.hpp), the
-/// noise model of the estimator and the filter; what the calibration and the
-/// analyses assume.
-Eigen::VectorXd reading_noise_T(const Setup& setup);
 /// Per channel: one LSB at each sensor's GAIN_SEL and RES (HALLCONF 0xC,
 /// the datasheet's sensitivity times 2^RES; 0.150 / 0.242 uT at GAIN_SEL 7,
 /// RES 0), tesla.

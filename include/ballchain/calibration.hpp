@@ -105,7 +105,7 @@ struct IdentifyOptions {
   /// (Prior sigmas must be positive; infinity means no prior.)
   /// RMS noise of one reading, tesla, that the priors are weighed against
   /// and the floor of the sigma the covariance is scaled by. 0 (default):
-  /// the RMS over all channels of the start setup's reading_noise_T (each
+  /// the RMS over all channels of the start setup's channel_sigma_T (each
   /// sensor's noise_T from `tare`, else the MLX90393 datasheet's figure at
   /// its settings: 3.04 / 4.63 uT at the firmware default, 3.65 uT RMS).
   /// Lower it for frames that are averages.

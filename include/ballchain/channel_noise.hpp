@@ -13,14 +13,13 @@
 
 namespace ballchain {
 
-/// Per-channel noise sigma, tesla (3m entries, sensor-major x, y, z).
-inline Eigen::VectorXd channel_sigma_T(const Setup& setup) {
+/// Per-channel datasheet noise at each sensor's settings (the firmware
+/// default when it names none), tesla (3m entries, sensor-major x, y, z).
+/// Ignores a measured noise_T. The datasheet's figures do not state their
+/// HALLCONF (sensor_noise.hpp).
+inline Eigen::VectorXd datasheet_noise_T(const Setup& setup) {
   Eigen::VectorXd sigma(setup.num_channels());
   for (int j = 0; j < setup.num_sensors(); ++j) {
-    if (setup.sensors[j].noise_T) {
-      sigma.segment<3>(3 * j) = *setup.sensors[j].noise_T;
-      continue;
-    }
     SensorNoise n = default_sensor_noise_T();
     if (setup.sensors[j].settings) {
       const SensorSettings& s = *setup.sensors[j].settings;
@@ -28,6 +27,16 @@ inline Eigen::VectorXd channel_sigma_T(const Setup& setup) {
     }
     sigma.segment<3>(3 * j) = Eigen::Vector3d(n.sigma_xy_T, n.sigma_xy_T, n.sigma_z_T);
   }
+  return sigma;
+}
+
+/// Per-channel noise sigma, tesla: a sensor's measured noise_T when it has
+/// one, else datasheet_noise_T. The noise model of the estimator, the
+/// filter, the calibration and the analyses.
+inline Eigen::VectorXd channel_sigma_T(const Setup& setup) {
+  Eigen::VectorXd sigma = datasheet_noise_T(setup);
+  for (int j = 0; j < setup.num_sensors(); ++j)
+    if (setup.sensors[j].noise_T) sigma.segment<3>(3 * j) = *setup.sensors[j].noise_T;
   return sigma;
 }
 

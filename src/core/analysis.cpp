@@ -129,19 +129,6 @@ namespace {
 SensorSettings settings_of(const SensorSpec& s) { return s.settings.value_or(SensorSettings{}); }
 }  // namespace
 
-Eigen::VectorXd datasheet_noise_T(const Setup& setup) {
-  Eigen::VectorXd sigma(setup.num_channels());
-  for (int j = 0; j < setup.num_sensors(); ++j) {
-    const SensorSettings c = settings_of(setup.sensors[j]);
-    const SensorNoise n = sensor_noise_T(c.gain_sel, c.osr, c.dig_filt);
-    sigma.segment<3>(3 * j) = Eigen::Vector3d(n.sigma_xy_T, n.sigma_xy_T, n.sigma_z_T);
-  }
-  return sigma;
-}
-
-// One definition with the estimator's and the filter's noise model.
-Eigen::VectorXd reading_noise_T(const Setup& setup) { return channel_sigma_T(setup); }
-
 Eigen::VectorXd reading_lsb_T(const Setup& setup) {
   Eigen::VectorXd lsb(setup.num_channels());
   for (int j = 0; j < setup.num_sensors(); ++j) {
@@ -465,7 +452,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
   for (const Method& method : {Method{"paper", &paper}, Method{"ballchain", &calibrated}}) {
     ShapeEstimator<> per_frame(*method.setup);
     FilterOptions filter_options;
-    filter_options.sigma_T = reading_noise_T(*method.setup);
+    filter_options.sigma_T = channel_sigma_T(*method.setup);
     std::vector<FilterEstimate> filtered;
     const std::vector<FilterEstimate> smoothed =
         filter_and_smooth<Eigen::Dynamic>(*method.setup, frames, times, filter_options, &filtered);

@@ -389,7 +389,7 @@ IdentifyResult identify_model(const Setup& start, const std::vector<LabelledFram
     throw CalibrationError("calibrate: noise_T must be positive and finite (0: from the setup)");
   }
   const double noise_T =
-      options.noise_T > 0.0 ? options.noise_T : std::sqrt(reading_noise_T(start).array().square().mean());
+      options.noise_T > 0.0 ? options.noise_T : std::sqrt(channel_sigma_T(start).array().square().mean());
   for (double sigma : {options.per_ball_prior_sigma, options.sensor_position_prior_m, options.sensor_rotation_prior_rad,
                        options.base_position_prior_m, options.base_rotation_prior_rad}) {
     if (!(sigma > 0.0)) throw CalibrationError("calibrate: prior sigmas must be positive (infinity: no prior)");

@@ -99,7 +99,7 @@ TEST(SetupNoise, DatasheetAtEachSensorsSettingsOrTheMeasuredNoise) {
   for (int i = 0; i < 6; ++i) EXPECT_NEAR(lsb[i], lsb_expected[i], 1e-15) << i;
   // A measured noise wins for its sensor only.
   const ballchain::Setup measured = parse_setup(two_sensors(", noise_T: [2.5e-6, 2.6e-6, 4.1e-6]"), "x.yaml");
-  const Eigen::VectorXd r = reading_noise_T(measured);
+  const Eigen::VectorXd r = channel_sigma_T(measured);
   for (int i = 0; i < 3; ++i) EXPECT_EQ(r[i], d[i]);
   EXPECT_EQ(r.segment<3>(3), Eigen::Vector3d(2.5e-6, 2.6e-6, 4.1e-6));
 }
@@ -178,7 +178,7 @@ TEST(TareNoise, TheMeasuredNoiseGoesIntoTheSetup) {
   const ballchain::Setup back = parse_setup(setup_to_yaml(tared), "tared.yaml");
   EXPECT_EQ(*back.sensors[2].noise_T, *tared.sensors[2].noise_T);
   // The noise the calibration assumes is now the measured one.
-  EXPECT_EQ(reading_noise_T(back).segment<3>(6), *tared.sensors[2].noise_T);
+  EXPECT_EQ(channel_sigma_T(back).segment<3>(6), *tared.sensors[2].noise_T);
 
   // Readings that never change (no noise) give the quantisation's LSB /
   // sqrt(12), not 0; one frame gives no estimate and keeps what was there.
