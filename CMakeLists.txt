@@ -2,9 +2,12 @@ cmake_minimum_required(VERSION 3.22)
 project(ballchain VERSION 0.1.0 LANGUAGES C CXX)
 
 # ballchain: shape sensing of continuum robots from a chain of spherical
-# magnets. ballchain::core (model, estimator, calibration) needs Eigen, Ceres
-# and yaml-cpp only; I/O, LCM, firmware and simulation live in their own
-# targets so a controller can link the core alone.
+# magnets. One library per layer, each depending only on those below it
+# (docs/architecture.md, checked by the layering test):
+#   model -> setup -> simulation, calibration -> analysis   (ballchain::core: all five)
+#   wire -> io -> lcm -> server
+# A controller that only tracks links ballchain::model (Eigen and Ceres'
+# TinySolver headers).
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -30,7 +33,35 @@ find_package(yaml-cpp REQUIRED)
 
 set(BALLCHAIN_WARNINGS -Wall -Wextra -Wpedantic)
 
-add_subdirectory(src/core)
+# ballchain_library(<layer> SOURCES ... [PUBLIC deps...] [PRIVATE deps...]):
+# the static library ballchain::<layer> from src/<layer>, its headers in
+# src/<layer>/include, installed and exported.
+function(ballchain_library layer)
+  cmake_parse_arguments(arg "" "" "SOURCES;PUBLIC;PRIVATE" ${ARGN})
+  add_library(ballchain_${layer} STATIC ${arg_SOURCES})
+  add_library(ballchain::${layer} ALIAS ballchain_${layer})
+  set_target_properties(ballchain_${layer} PROPERTIES EXPORT_NAME ${layer})
+  target_include_directories(ballchain_${layer} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  target_link_libraries(ballchain_${layer} PUBLIC ${arg_PUBLIC} PRIVATE ${arg_PRIVATE})
+  target_compile_options(ballchain_${layer} PRIVATE ${BALLCHAIN_WARNINGS})
+  install(TARGETS ballchain_${layer} EXPORT ballchainTargets
+          ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+          LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+endfunction()
+
+foreach(layer model setup simulation calibration analysis)
+  add_subdirectory(src/${layer})
+endforeach()
+# ballchain::core: the five lower layers together (what 0.1 called core).
+add_library(ballchain_core INTERFACE)
+add_library(ballchain::core ALIAS ballchain_core)
+set_target_properties(ballchain_core PROPERTIES EXPORT_NAME core)
+target_link_libraries(ballchain_core INTERFACE ballchain::model ballchain::setup ballchain::simulation
+                      ballchain::calibration ballchain::analysis)
+install(TARGETS ballchain_core EXPORT ballchainTargets)
 if(BALLCHAIN_BUILD_APPS)
   find_package(CLI11 REQUIRED)
   find_package(nlohmann_json 3 REQUIRED)
@@ -52,8 +83,6 @@ if(BALLCHAIN_BUILD_BENCH)
 endif()
 
 # Exported package: find_package(ballchain CONFIG REQUIRED) -> ballchain::core
-install(DIRECTORY include/ballchain DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
-        FILES_MATCHING PATTERN "*.hpp" PATTERN "*.h")
 install(EXPORT ballchainTargets NAMESPACE ballchain::
         DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ballchain)
 configure_package_config_file(cmake/ballchainConfig.cmake.in

@@ -28,7 +28,7 @@ ballchain::Setup paper_setup() { return ballchain::load_setup(BALLCHAIN_CALIB_DI
 // 4 s, with 1 uT white noise per channel (the MLX90393's order of noise).
 const std::vector<Channels>& trajectory_samples() {
   static const std::vector<Channels> samples = [] {
-    const ballchain::FieldModel model(paper_setup());
+    const ballchain::FieldModel model(rig_model(paper_setup()));
     std::mt19937 rng(1);
     std::normal_distribution<double> noise(0.0, 1e-6);
     std::vector<Channels> out;
@@ -53,7 +53,7 @@ void report_percentiles(benchmark::State& state, std::vector<double>& frame_ns) 
 }
 
 void track_benchmark(benchmark::State& state, const ballchain::Setup& setup) {
-  Estimator estimator(setup);
+  Estimator estimator(rig_model(setup));
   const auto& samples = trajectory_samples();
   std::vector<double> frame_ns;
   frame_ns.reserve(1 << 20);
@@ -92,7 +92,7 @@ void BM_TrackAlgorithm1(benchmark::State& state) {
 BENCHMARK(BM_TrackAlgorithm1);
 
 void BM_ColdStart(benchmark::State& state) {
-  Estimator estimator(paper_setup());
+  Estimator estimator(rig_model(paper_setup()));
   const auto& samples = trajectory_samples();
   std::vector<double> frame_ns;
   frame_ns.reserve(1 << 16);
@@ -135,9 +135,9 @@ class FieldCost : public ceres::SizedCostFunction<12, 2> {
 };
 
 void BM_CeresProblemWarmStart(benchmark::State& state) {
-  const ballchain::FieldModel model(paper_setup());
+  const ballchain::FieldModel model(rig_model(paper_setup()));
   const auto& samples = trajectory_samples();
-  Estimator reference(paper_setup());
+  Estimator reference(rig_model(paper_setup()));
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_QR;
   options.logging_type = ceres::SILENT;

@@ -10,7 +10,7 @@
 namespace {
 
 const ballchain::FieldModel& paper_model() {
-  static const ballchain::FieldModel model(ballchain::load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml"));
+  static const ballchain::FieldModel model(ballchain::rig_model(ballchain::load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml")));
   return model;
 }
 

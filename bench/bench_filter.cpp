@@ -35,7 +35,7 @@ struct Recording {
 // 1 s hold in the middle; datasheet noise per axis.
 const Recording& recording() {
   static const Recording rec = [] {
-    const ballchain::FieldModel model(paper_setup());
+    const ballchain::FieldModel model(rig_model(paper_setup()));
     const ballchain::SensorNoise noise = ballchain::default_sensor_noise_T();
     std::mt19937 rng(1);
     std::normal_distribution<double> unit(0.0, 1.0);
@@ -62,7 +62,7 @@ void report_percentiles(benchmark::State& state, std::vector<double>& frame_ns) 
 }
 
 void filter_benchmark(benchmark::State& state, const ballchain::FilterOptions& options) {
-  Filter filter(paper_setup(), options);
+  Filter filter(rig_model(paper_setup()), options);
   const Recording& rec = recording();
   std::vector<double> frame_ns;
   frame_ns.reserve(1 << 20);
@@ -97,7 +97,7 @@ BENCHMARK(BM_FilterStepSingleModel);
 
 // update() that re-initialises every time (reset() before it): the cold start.
 void BM_FilterReinitialise(benchmark::State& state) {
-  Filter filter(paper_setup());
+  Filter filter(rig_model(paper_setup()));
   const Recording& rec = recording();
   std::size_t i = 0;
   double t = 0.0;
@@ -116,7 +116,7 @@ void BM_FilterAndSmoothRecording(benchmark::State& state) {
   const ballchain::Setup setup = paper_setup();
   const Recording& rec = recording();
   for (auto _ : state) {
-    const std::vector<ballchain::FilterEstimate> s = ballchain::filter_and_smooth<12>(setup, rec.q_T, rec.t_s);
+    const std::vector<ballchain::FilterEstimate> s = ballchain::filter_and_smooth<12>(rig_model(setup), rec.q_T, rec.t_s);
     benchmark::DoNotOptimize(s.back().shape.tip_m);
   }
   state.counters["frames"] = static_cast<double>(rec.q_T.size());

@@ -35,7 +35,7 @@ TEST(AnalyzeCli, FieldPrintsDesignJson) {
   const Eigen::Vector2d gamma = gamma_from_phi_psi(kPi / 6, kPi / 2);
   EXPECT_NEAR(j["gamma"][0].get<double>(), gamma.x(), 1e-15);
   EXPECT_NEAR(j["gamma"][1].get<double>(), gamma.y(), 1e-15);
-  const FieldModel model(load_setup(kConfigI));
+  const FieldModel model(rig_model(load_setup(kConfigI)));
   Eigen::MatrixX2d J;
   const Eigen::VectorXd q = model.field_T(gamma, &J);
   for (int s = 0; s < 4; ++s) {
@@ -80,7 +80,7 @@ TEST(AnalyzeCli, BadUsageIsOneLineAndExitTwo) {
 // A labelled CSV from the forward model: estimate recovers each row's tip.
 TEST(AnalyzeCli, EstimateReadsTheFieldCsv) {
   const ballchain::Setup setup = load_setup(kConfigI);
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   std::vector<FieldSample> samples;
   for (int k = 0; k <= 6; ++k) {
     const double phi = 90.0 * (k % 3), psi = 30.0 * k;

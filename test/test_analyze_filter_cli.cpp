@@ -36,7 +36,7 @@ Eigen::Vector2d truth_gamma(double t) { return gamma_from_phi_psi(0.3 + kPhiRate
 // Writes the sweep with datasheet noise (default settings), with or without t_s.
 std::string write_sweep(const std::string& name, bool with_time) {
   const Setup setup = load_setup(kConfigI);
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const SensorNoise noise = default_sensor_noise_T();
   std::mt19937 rng(7);
   std::normal_distribution<double> n01(0.0, 1.0);

@@ -11,7 +11,7 @@ namespace {
 
 template <int N>
 void run_without_heap(const ballchain::Setup& setup) {
-  ShapeEstimator<N> estimator(setup);
+  ShapeEstimator<N> estimator(rig_model(setup));
   const FieldModel& model = estimator.model();
   // A sweep out to psi = 180 deg (boundary solves), a jump back (lost track,
   // cold start inside track()), and a NaN channel.

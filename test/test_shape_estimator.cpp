@@ -45,7 +45,7 @@ class ColdStart : public ::testing::TestWithParam<const char*> {};
 
 TEST_P(ColdStart, RecoversTheTipOverTheWholeWorkspace) {
   const ballchain::Setup setup = paper(GetParam());
-  Estimator estimator(setup);
+  Estimator estimator(rig_model(setup));
   const FieldModel& model = estimator.model();
   int total = 0, ambiguous = 0;
   std::vector<std::string> misses;
@@ -81,7 +81,7 @@ Eigen::Vector2d trajectory(int i, int n) {
 }
 
 TEST(Track, FollowsASmoothTrajectoryExactly) {
-  Estimator estimator(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   const int n = 5000;
   double worst_m = 0.0;
@@ -101,7 +101,7 @@ TEST(Track, FollowsASmoothTrajectoryExactly) {
 TEST(Track, ErrorsAgreeWithTheReportedCovariance) {
   ballchain::Setup setup = paper("paper_config_I.yaml");
   setup.estimator.noise_T = 1e-6;
-  Estimator estimator(setup);
+  Estimator estimator(rig_model(setup));
   const FieldModel& model = estimator.model();
   std::mt19937 rng(42);
   std::normal_distribution<double> noise(0.0, 1e-6);
@@ -135,7 +135,7 @@ TEST(Track, ErrorsAgreeWithTheReportedCovariance) {
 }
 
 TEST(Track, RecoversFromAJumpWithinOneFrame) {
-  Estimator estimator(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   const Eigen::Vector2d before = gamma_from_phi_psi(0.3, 0.6);
   const Eigen::Vector2d after = gamma_from_phi_psi(0.3 + kPi, 2.6);  // the other side, bent far
@@ -151,7 +151,7 @@ TEST(Track, RecoversFromAJumpWithinOneFrame) {
 }
 
 TEST(Estimate, RespectsTheBendLimit) {
-  Estimator estimator(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   // Exactly at psi = 180 deg: recovered on the boundary.
   const Eigen::Vector2d at_limit = gamma_from_phi_psi(1.0, kPi);
@@ -168,7 +168,7 @@ TEST(Estimate, RespectsTheBendLimit) {
 }
 
 TEST(Estimate, ReportsCostIterationsChiAndBalls) {
-  Estimator estimator(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.7, 1.1);
   const ShapeEstimate e = estimator.estimate(field(model, gamma));
@@ -195,7 +195,7 @@ TEST(Estimate, ReportsCostIterationsChiAndBalls) {
 // x_W = 0, a shape and its mirror image through that plane (phi -> 180 - phi
 // in Config I, whose x_B = x_W) give identical measurements.
 TEST(Estimate, FlagsAGenuineAmbiguity) {
-  Estimator estimator(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.3, 1.2);
   const Eigen::Vector2d mirror = gamma_from_phi_psi(kPi - 0.3, 1.2);
@@ -217,7 +217,7 @@ TEST(Estimate, FlagsAGenuineAmbiguity) {
 }
 
 TEST(BadInput, NonFiniteChannelsAreDroppedAndReported) {
-  Estimator estimator(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(-1.0, 1.5);
   Channels q = field(model, gamma);
@@ -236,7 +236,7 @@ TEST(BadInput, NonFiniteChannelsAreDroppedAndReported) {
 TEST(BadInput, SaturatedChannelsAreDropped) {
   ballchain::Setup setup = paper("paper_config_I.yaml");
   setup.sensors[1].range_T = 50e-6;  // sensor 1 saturates on the strong axes
-  Estimator estimator(setup);
+  Estimator estimator(rig_model(setup));
   const FieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(kPi / 2, 0.8);
   const Channels q = field(model, gamma);
@@ -249,7 +249,7 @@ TEST(BadInput, SaturatedChannelsAreDropped) {
 }
 
 TEST(BadInput, TooFewChannelsIsInvalidInputAndKeepsTheTrack) {
-  Estimator estimator(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.4, 0.9);
   ASSERT_EQ(estimator.track(field(model, gamma)).status, EstimateStatus::kConverged);
@@ -269,7 +269,7 @@ TEST(BadInput, TooFewChannelsIsInvalidInputAndKeepsTheTrack) {
 TEST(BadInput, OffsetsFromTheSetupAreSubtracted) {
   ballchain::Setup setup = paper("paper_config_I.yaml");
   setup.sensors[2].offset_T = Eigen::Vector3d(20e-6, -35e-6, 48e-6);  // Earth field
-  Estimator estimator(setup);
+  Estimator estimator(rig_model(setup));
   const Eigen::Vector2d gamma = gamma_from_phi_psi(2.0, 1.3);
   Channels q = field(estimator.model(), gamma);
   q.segment<3>(6) += setup.sensors[2].offset_T;
@@ -288,12 +288,12 @@ TEST(Algorithm1, RegionGainsReweightTheSolve) {
   region.gain[5] = 0.0;
   RegionGain far_away{gamma_from_phi_psi(-2.5, 3.0), Eigen::VectorXd::Constant(12, 1e6)};
   setup.region_gains = {far_away, region};
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   Channels q = field(model, gamma);
   q[5] += 30e-6;  // one channel off by 30 uT
   for (int passes : {0, 2}) {
     setup.estimator.reweighting_passes = passes;
-    Estimator estimator(setup);
+    Estimator estimator(rig_model(setup));
     const ShapeEstimate e = estimator.estimate(q);
     const double error_m = (e.tip_m - model.tip_m(gamma)).norm();
     if (passes == 0) {
@@ -320,8 +320,8 @@ ballchain::Setup with_uneven_region_gains(ballchain::Setup setup) {
 }
 
 TEST(Algorithm1, ColdStartRanksMinimaUnderOneMetric) {
-  Estimator estimator(with_uneven_region_gains(paper("paper_config_I.yaml")));
-  Estimator uniform(paper("paper_config_I.yaml"));
+  Estimator estimator(rig_model(with_uneven_region_gains(paper("paper_config_I.yaml"))));
+  Estimator uniform(rig_model(paper("paper_config_I.yaml")));
   const FieldModel& model = estimator.model();
   std::mt19937 rng(9);
   std::normal_distribution<double> noise(0.0, 1e-6);
@@ -354,20 +354,20 @@ TEST(Algorithm1, ReportsTheGainOfTheFinalSolve) {
   ballchain::Setup setup = with_uneven_region_gains(paper("paper_config_I.yaml"));
   setup.region_gains[3].gain[7] = 0.0;  // this region drops channel 7
   const Eigen::Vector2d gamma = setup.region_gains[3].gamma + Eigen::Vector2d(0.01, -0.02);
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   Eigen::MatrixX2d J;
   const Channels q = field(model, gamma);
   model.field_T(gamma, &J);
   // N = 0: the solve used the base gain (1/sigma of the datasheet noise);
   // chi is that of the weighted Jacobian.
   setup.estimator.reweighting_passes = 0;
-  const ShapeEstimate base = Estimator(setup).estimate(q);
+  const ShapeEstimate base = Estimator(rig_model(setup)).estimate(q);
   Eigen::JacobiSVD<Eigen::MatrixX2d> svd(datasheet_weighted(J));
   EXPECT_NEAR(base.chi, svd.singularValues()[1] / svd.singularValues()[0], 1e-6);
   EXPECT_EQ(base.channels_used, 12);
   // N = 2: the final solve used region 3's gains, which drop channel 7.
   setup.estimator.reweighting_passes = 2;
-  const ShapeEstimate reweighted = Estimator(setup).estimate(q);
+  const ShapeEstimate reweighted = Estimator(rig_model(setup)).estimate(q);
   EXPECT_EQ(reweighted.channels_used, 11);
   const Eigen::VectorXd k = setup.region_gains[3].gain;
   const Eigen::MatrixX2d KJ = k.asDiagonal() * J;
@@ -378,15 +378,15 @@ TEST(Algorithm1, ReportsTheGainOfTheFinalSolve) {
 
 TEST(Dynamic, DynamicSizeMatchesFixedSize) {
   const ballchain::Setup setup = paper("paper_config_II.yaml");
-  Estimator fixed(setup);
-  ShapeEstimator<> dynamic(setup);
+  Estimator fixed(rig_model(setup));
+  ShapeEstimator<> dynamic(rig_model(setup));
   const Eigen::Vector2d gamma = gamma_from_phi_psi(-0.8, 2.2);
   const Channels q = field(fixed.model(), gamma);
   const ShapeEstimate a = fixed.estimate(q);
   const ShapeEstimate b = dynamic.estimate(Eigen::VectorXd(q));
   EXPECT_LT((a.gamma - b.gamma).norm(), 1e-12);
   EXPECT_EQ(a.status, b.status);
-  EXPECT_THROW(ShapeEstimator<9>{setup}, std::invalid_argument);
+  EXPECT_THROW(ShapeEstimator<9>{rig_model(setup)}, std::invalid_argument);
 }
 
 }  // namespace

@@ -13,6 +13,7 @@
 #include <cstdio>
 #include <random>
 
+#include "ballchain/channel_noise.hpp"
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/shape_estimator.hpp"
@@ -134,10 +135,10 @@ struct RunResult {
 };
 
 RunResult run_all(const Setup& setup, const SimRun& run, const FilterOptions& options = FilterOptions()) {
-  ShapeEstimator<12> per_frame(setup);
+  ShapeEstimator<12> per_frame(rig_model(setup));
   const FieldModel& model = per_frame.model();
   std::vector<FilterEstimate> filtered;
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(setup, run.q_T, run.t_s, options, &filtered);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s, options, &filtered);
   RunResult r;
   int nees_n = 0;
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
@@ -258,7 +259,7 @@ TEST(ChiSquare, QuantilesMatchTheTables) {
 
 TEST(Filter, HandRunBeatsThePerFrameNoiseFloor) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const double L = model.chain_length_m();
   for (std::uint64_t seed : {1u, 2u, 3u}) {
     const SimRun run = hand_run(model, seed);
@@ -291,7 +292,7 @@ TEST(Filter, HandRunBeatsThePerFrameNoiseFloor) {
 // covariance is neither optimistic nor pessimistic by more than 2x.
 TEST(Filter, NeesWithinHalfToTwiceItsDegreesOfFreedom) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   double gamma = 0.0, state = 0.0, smoothed = 0.0, phase[3] = {0, 0, 0};
   int phase_n[3] = {0, 0, 0};
   const int seeds = 6;
@@ -320,15 +321,15 @@ TEST(Filter, NeesWithinHalfToTwiceItsDegreesOfFreedom) {
 // until the hold model's floor (its random walk, hold_psd) stops it.
 TEST(Filter, HeldShapeAveragesDownAsOneOverSqrtFrames) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.7, 1.3);
   const int frames = 1000, seeds = 40;
   std::vector<double> ss(frames, 0.0);
   double ss_frame = 0.0;
   for (int seed = 0; seed < seeds; ++seed) {
     std::mt19937_64 rng(1000 + seed);
-    Filter filter(setup);
-    ShapeEstimator<12> per_frame(setup);
+    Filter filter(rig_model(setup));
+    ShapeEstimator<12> per_frame(rig_model(setup));
     for (int k = 0; k < frames; ++k) {
       const Channels q = read(model, gamma, rng);
       const double e = tip_error(model, filter.update(q, k * kFramePeriod_s).shape, gamma);
@@ -362,12 +363,12 @@ TEST(Filter, HeldShapeAveragesDownAsOneOverSqrtFrames) {
 // move but averages little. The IMM does both.
 TEST(Filter, AdaptiveIntensityBeatsEveryFixedOne) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const std::vector<SimRun> runs = {hand_run(model, 21), hand_run(model, 22)};
   auto phases = [&](const FilterOptions& options, double& hold_m, double& quick_m, double& all_m) {
     Errors hold, quick, all;
     for (const SimRun& run : runs) {
-      Filter filter(setup, options);
+      Filter filter(rig_model(setup), options);
       for (std::size_t k = 0; k < run.q_T.size(); ++k) {
         const double e = tip_error(model, filter.update(run.q_T[k], run.t_s[k]).shape, run.gamma[k]);
         all.add(e);
@@ -405,11 +406,11 @@ SimRun slow_run(const FieldModel& model, double duration_s, std::uint64_t seed) 
 
 TEST(Filter, OutlierFrameIsGatedAndCounted) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   SimRun run = slow_run(model, 1.0, 31);
   const std::size_t bad = 300;
   run.q_T[bad].segment<3>(6).array() += 500e-6;  // sensor 2: +500 uT on each axis
-  Filter filter(setup);
+  Filter filter(rig_model(setup));
   double worst_m = 0.0;
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
     const FilterEstimate e = filter.update(run.q_T[k], run.t_s[k]);
@@ -434,7 +435,7 @@ TEST(Filter, OutlierFrameIsGatedAndCounted) {
   // the gated filter's error, and the fast model takes over.
   FilterOptions no_gate;
   no_gate.gate_innovations = false;
-  Filter open(setup, no_gate), gated(setup);
+  Filter open(rig_model(setup), no_gate), gated(rig_model(setup));
   double open_m = 0.0, gated_m = 0.0;
   for (std::size_t k = 0; k <= bad + 5; ++k) {
     const double eo = tip_error(model, open.update(run.q_T[k], run.t_s[k]).shape, run.gamma[k]);
@@ -451,11 +452,11 @@ TEST(Filter, OutlierFrameIsGatedAndCounted) {
 
 TEST(Filter, MissingSensorStillTracks) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   SimRun run = hand_run(model, 41);
   for (std::size_t k = 0; k < run.q_T.size(); ++k) run.q_T[k].segment<3>(3).setConstant(std::nan(""));
-  Filter filter(setup);
-  ShapeEstimator<12> per_frame(setup);
+  Filter filter(rig_model(setup));
+  ShapeEstimator<12> per_frame(rig_model(setup));
   Errors f, p;
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
     const FilterEstimate e = filter.update(run.q_T[k], run.t_s[k]);
@@ -477,10 +478,10 @@ TEST(Filter, MissingSensorStillTracks) {
 
 TEST(Filter, JumpOfTheTruthReinitialises) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const Eigen::Vector2d before = gamma_from_phi_psi(0.3, 0.6), after = gamma_from_phi_psi(0.3 + kPi, 2.6);
   std::mt19937_64 rng(51);
-  Filter filter(setup);
+  Filter filter(rig_model(setup));
   int k = 0;
   for (; k < 200; ++k) ASSERT_FALSE(filter.update(read(model, before, rng), k * kFramePeriod_s).gated) << k;
   int reinit_at = -1;
@@ -511,11 +512,11 @@ TEST(Filter, JumpOfTheTruthReinitialises) {
 // frame it happens: the cold start disagrees with the filter.
 TEST(Filter, JumpWithoutTheGateIsCaughtByTheNisCheck) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const Eigen::Vector2d before = gamma_from_phi_psi(0.3, 0.6), after = gamma_from_phi_psi(0.3 + kPi, 2.6);
   FilterOptions options;
   options.gate_innovations = false;
-  Filter filter(setup, options);
+  Filter filter(rig_model(setup), options);
   std::mt19937_64 rng(52);
   int k = 0;
   for (; k < 200; ++k) ASSERT_EQ(filter.update(read(model, before, rng), k * kFramePeriod_s).reinitialisations, 1u);
@@ -528,7 +529,7 @@ TEST(Filter, JumpWithoutTheGateIsCaughtByTheNisCheck) {
 
 TEST(Filter, RespectsTheBendLimit) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   // A sweep out to psi = pi, then data from psi = 3.4 (beyond the robot's
   // bend, within the model's), then a return.
   const SimRun run = simulate(model,
@@ -537,8 +538,8 @@ TEST(Filter, RespectsTheBendLimit) {
                                {0.5, 0.5, 3.4, Phase::kHold},
                                {1.0, 0.2, 2.0, Phase::kSweep}},
                               0.5, 1.5, 61);
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(setup, run.q_T, run.t_s);
-  Filter filter(setup);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s);
+  Filter filter(rig_model(setup));
   int on_bound = 0;
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
     const FilterEstimate e = filter.update(run.q_T[k], run.t_s[k]);
@@ -556,9 +557,9 @@ TEST(Filter, RespectsTheBendLimit) {
 
 TEST(Filter, StepFromTheTimesAndATimeGapReinitialises) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 0.5, 71);
-  Filter filter(setup);
+  Filter filter(rig_model(setup));
   for (std::size_t k = 0; k < 100; ++k) {
     const FilterEstimate e = filter.update(run.q_T[k], run.t_s[k]);
     EXPECT_DOUBLE_EQ(e.t_s, run.t_s[k]);
@@ -580,10 +581,10 @@ TEST(Filter, StepFromTheTimesAndATimeGapReinitialises) {
 
 TEST(Filter, SaturatedMaskedAndEmptyFramesAreLeftOut) {
   ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 0.5, 81);
   // Before the first usable frame there is no estimate.
-  Filter filter(setup);
+  Filter filter(rig_model(setup));
   const Channels empty = Channels::Constant(std::nan(""));
   const FilterEstimate none = filter.update(empty, 0.0);
   EXPECT_EQ(none.status, FilterStatus::kNotInitialised);
@@ -598,7 +599,7 @@ TEST(Filter, SaturatedMaskedAndEmptyFramesAreLeftOut) {
   // Saturated channels (|q| >= range) are left out.
   ballchain::Setup low_range = setup;
   low_range.sensors[0].range_T = 20e-6;
-  Filter saturating(low_range);
+  Filter saturating(rig_model(low_range));
   const FilterEstimate sat = saturating.update(run.q_T[0], run.t_s[0]);
   std::uint64_t expected = 0;
   for (int c = 0; c < 3; ++c) expected |= std::abs(run.q_T[0][c]) >= 20e-6 ? (1u << c) : 0u;
@@ -622,13 +623,13 @@ TEST(Filter, SaturatedMaskedAndEmptyFramesAreLeftOut) {
 // gate and the filter re-initialises over and over.
 TEST(Filter, UnderstatedNoiseIsFoundByTheNoiseScale) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const SimRun run = hand_run(model, 91);
   for (bool adapt : {true, false}) {
     FilterOptions options;
     options.sigma_T = Eigen::VectorXd::Constant(12, 1.5e-6);
     options.adapt_noise_scale = adapt;
-    Filter filter(setup, options);
+    Filter filter(rig_model(setup), options);
     Errors f;
     FilterEstimate e;
     double nis_ratio = 0.0;
@@ -662,33 +663,33 @@ TEST(Filter, UnderstatedNoiseIsFoundByTheNoiseScale) {
 
 TEST(Filter, DynamicSizeMatchesFixedSize) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 0.3, 101);
-  Filter fixed(setup);
-  ShapeFilter<> dynamic(setup);
+  Filter fixed(rig_model(setup));
+  ShapeFilter<> dynamic(rig_model(setup));
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
     const FilterEstimate a = fixed.update(run.q_T[k], run.t_s[k]);
     const FilterEstimate b = dynamic.update(Eigen::VectorXd(run.q_T[k]), run.t_s[k]);
     ASSERT_LT((a.shape.gamma - b.shape.gamma).norm(), 1e-12) << k;
     ASSERT_EQ(a.status, b.status);
   }
-  EXPECT_THROW(ShapeFilter<9>{setup}, std::invalid_argument);
+  EXPECT_THROW(ShapeFilter<9>{rig_model(setup)}, std::invalid_argument);
   FilterOptions bad;
   bad.sigma_T = Eigen::VectorXd::Constant(11, 1e-6);
-  EXPECT_THROW(Filter(setup, bad), std::invalid_argument);
+  EXPECT_THROW(Filter(rig_model(setup), bad), std::invalid_argument);
   bad = FilterOptions();
   bad.fast_accel_psd = 0.0;
-  EXPECT_THROW(Filter(setup, bad), std::invalid_argument);
+  EXPECT_THROW(Filter(rig_model(setup), bad), std::invalid_argument);
 }
 
 // The smoother on its own terms: every frame's smoothed covariance is no
 // larger than the filtered one, and its error is lower where the filter lags.
 TEST(Smoother, ShrinksTheCovarianceAndTheLag) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const SimRun run = hand_run(model, 111);
   std::vector<FilterEstimate> filtered;
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(setup, run.q_T, run.t_s, FilterOptions(), &filtered);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s, FilterOptions(), &filtered);
   ASSERT_EQ(smoothed.size(), run.q_T.size());
   // RTS over the IMM's moment-matched steps need not shrink the covariance
   // at every frame (where the mode probabilities swing, the filter's own
@@ -716,7 +717,7 @@ TEST(Smoother, ShrinksTheCovarianceAndTheLag) {
   }
   // The last frame has nothing after it: smoothed = filtered.
   EXPECT_LT((smoothed.back().shape.gamma - filtered.back().shape.gamma).norm(), 1e-12);
-  EXPECT_THROW(filter_and_smooth<12>(setup, run.q_T, {0.0}), std::invalid_argument);
+  EXPECT_THROW(filter_and_smooth<12>(rig_model(setup), run.q_T, {0.0}), std::invalid_argument);
 }
 
 }  // namespace

@@ -114,7 +114,7 @@ TEST(NoMallocCounter, SeesNewVectorAndEigen) {
 template <int N>
 void run_without_heap(const FilterOptions& options) {
   const Setup setup = load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml");
-  ShapeFilter<N> filter(setup, options);
+  ShapeFilter<N> filter(rig_model(setup), options);
   const FieldModel& model = filter.model();
   std::mt19937 rng(3);
   std::normal_distribution<double> noise(0.0, 3e-6);

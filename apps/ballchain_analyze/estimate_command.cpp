@@ -77,7 +77,7 @@ void add_estimate_command(CLI::App& app, Runner& run) {
       const std::vector<FieldSample> samples =
           options->data_path == "-" ? read_field_csv(std::cin, "stdin", setup.num_sensors())
                                     : read_field_csv(options->data_path, setup.num_sensors());
-      const FieldModel model(setup);
+      const FieldModel model(rig_model(setup));
       RecordWriter writer(std::cout, options->common.csv);
       auto write_row = [&](std::size_t row, nlohmann::ordered_json record, const Eigen::Vector3d& tip_m) {
         nlohmann::ordered_json out;
@@ -96,18 +96,18 @@ void add_estimate_command(CLI::App& app, Runner& run) {
         std::vector<Eigen::VectorXd> q(samples.size());
         for (std::size_t row = 0; row < samples.size(); ++row) q[row] = samples[row].field_T;
         if (options->smooth) {
-          const std::vector<FilterEstimate> rows = filter_and_smooth<>(setup, q, t);
+          const std::vector<FilterEstimate> rows = filter_and_smooth<>(rig_model(setup), q, t);
           for (std::size_t row = 0; row < rows.size(); ++row) write_row(row, filter_to_json(rows[row]), rows[row].shape.tip_m);
           return 0;
         }
-        ShapeFilter<> filter(setup);  // --filter: forward only, each row as it comes
+        ShapeFilter<> filter(rig_model(setup));  // --filter: forward only, each row as it comes
         for (std::size_t row = 0; row < samples.size(); ++row) {
           const FilterEstimate f = filter.update(q[row], t[row]);
           write_row(row, filter_to_json(f), f.shape.tip_m);
         }
         return 0;
       }
-      ShapeEstimator<> estimator(setup);
+      ShapeEstimator<> estimator(rig_model(setup));
       for (std::size_t row = 0; row < samples.size(); ++row) {
         const FieldSample& sample = samples[row];
         const ShapeEstimate e = options->track ? estimator.track(sample.field_T) : estimator.estimate(sample.field_T);

@@ -28,7 +28,7 @@ void add_field_command(CLI::App& app, Runner& run) {
   sub->callback([options, &run] {
     run = [options] {
       const Setup setup = load_setup(options->common.setup_path);
-      const FieldModel model(setup);
+      const FieldModel model(rig_model(setup));
       const Eigen::Vector2d gamma = gamma_from_phi_psi(options->phi_deg * kPi / 180.0, options->psi_deg * kPi / 180.0);
       Eigen::MatrixX2d J;
       const Eigen::VectorXd q = model.field_T(gamma, options->jacobian ? &J : nullptr);

@@ -210,7 +210,7 @@ int main(int argc, char** argv) {
                  setup.num_sensors(), BALLCHAIN_WIRE_MAX_SENSORS);
     return 2;
   }
-  const ballchain::FieldModel model(setup);
+  const ballchain::FieldModel model(rig_model(setup));
   const ballchain::lcm::Channels channels(prefix);
   std::unique_ptr<::lcm::LCM> lcm;
   if (!no_truth) {

@@ -81,7 +81,7 @@ struct AnyEstimator {
 
 template <int N>
 struct FrameEstimatorOf final : AnyEstimator {
-  explicit FrameEstimatorOf(const Setup& setup) : estimator(setup), q(setup.num_channels()) {}
+  explicit FrameEstimatorOf(const Setup& setup) : estimator(rig_model(setup)), q(setup.num_channels()) {}
   EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) override {
     for (Eigen::Index i = 0; i < q.size(); ++i) q[i] = frame.q_T[i];
     const ShapeEstimate e = estimator.track(q);
@@ -95,7 +95,7 @@ struct FrameEstimatorOf final : AnyEstimator {
 /// The filter steps on the samples' times (frame.sample_time_s).
 template <int N>
 struct FilterOf final : AnyEstimator {
-  explicit FilterOf(const Setup& setup) : filter(setup), q(setup.num_channels()) {}
+  explicit FilterOf(const Setup& setup) : filter(rig_model(setup)), q(setup.num_channels()) {}
   EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) override {
     for (Eigen::Index i = 0; i < q.size(); ++i) q[i] = frame.q_T[i];
     const FilterEstimate e = filter.update(q, frame.sample_time_s);

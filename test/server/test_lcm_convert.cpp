@@ -71,7 +71,7 @@ TEST(LcmConvert, StatusCarriesSaturatedSamples) {
 
 TEST(LcmConvert, TruthShapeHasTheModelsBallsAndTip) {
   const ballchain::Setup setup = ballchain::load_setup(std::string(BALLCHAIN_CALIB_DIR) + "/paper_config_I.yaml");
-  const ballchain::FieldModel model(setup);
+  const ballchain::FieldModel model(rig_model(setup));
   const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.5, 1.0);
   ::lcm::LCM lcm("memq://");
   Sink sink;

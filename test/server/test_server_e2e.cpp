@@ -470,7 +470,7 @@ TEST_F(ServerE2E, BadUsageAndBadSetupExitWith2) {
 TEST_F(ServerE2E, ReplaysAnLcmLogOfRawFieldsThroughTheEstimator) {
   // A log of raw_field_t as lcm-logger writes it, from the model plus noise.
   const ballchain::Setup setup = ballchain::load_setup(kSetup);
-  const ballchain::FieldModel model(setup);
+  const ballchain::FieldModel model(rig_model(setup));
   const std::string log_path = dir_ + "/raw.lcmlog";
   std::vector<Eigen::Vector3d> tips;
   {

@@ -8,7 +8,7 @@
 int main(int argc, char** argv) {
   if (argc != 2) return 2;
   const ballchain::Setup setup = ballchain::load_setup(argv[1]);
-  const ballchain::FieldModel model(setup);
+  const ballchain::FieldModel model(rig_model(setup));
   const Eigen::Vector3d tip = model.tip_m(Eigen::Vector2d::Zero());
   const Eigen::VectorXd q = model.field_T(Eigen::Vector2d::Zero());
   std::cout << "tip z " << tip.z() << " m, |q| " << q.norm() << " T\n";

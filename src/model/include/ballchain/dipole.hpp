@@ -12,13 +12,9 @@
 #include <Eigen/Core>
 #include <cmath>
 
-namespace ballchain {
+#include "ballchain/constants.hpp"
 
-/// mu0 / (4 pi) in T m / A (SI 2019: mu0 = 4 pi 1e-7 to 1e-10 relative).
-inline constexpr double kMu0Over4Pi = 1e-7;
-inline constexpr double kPi = 3.14159265358979323846;
-/// Vacuum permeability mu0 in T m / A.
-inline constexpr double kMu0 = 4.0 * kPi * kMu0Over4Pi;
+namespace ballchain {
 
 template <typename T>
 using Vector3 = Eigen::Matrix<T, 3, 1>;

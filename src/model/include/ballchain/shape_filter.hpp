@@ -48,19 +48,17 @@
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
-#include "ballchain/channel_noise.hpp"
 #include "ballchain/field_model.hpp"
-#include "ballchain/sensor_noise.hpp"
-#include "ballchain/setup.hpp"
+#include "ballchain/rig_model.hpp"
 #include "ballchain/shape_estimator.hpp"
 
 namespace ballchain {
 
 struct FilterOptions {
   /// Noise standard deviation per channel, tesla (3m entries, sensor-major
-  /// x, y, z). Empty: from each sensor's `settings` in the setup
-  /// (sensor_noise_T(gain_sel, osr, dig_filt)), else the firmware default
-  /// GAIN_SEL 7, OSR 0, DIG_FILT 2: 3.04 / 4.63 uT.
+  /// x, y, z). Empty: the rig's (RigModel::channel_sigma_T; from a setup,
+  /// each sensor's measured noise or the datasheet's at its settings:
+  /// 3.04 / 4.63 uT at the firmware default GAIN_SEL 7, OSR 0, DIG_FILT 2).
   Eigen::VectorXd sigma_T;
   /// Model error added in quadrature to every channel's sigma, tesla
   /// (calibration residual of a real rig; 0 for the true model).
@@ -275,7 +273,7 @@ class ShapeFilter {
 
   /// Throws std::invalid_argument for a channel-count mismatch or options
   /// out of range (start-up only).
-  explicit ShapeFilter(const Setup& setup, const FilterOptions& options = FilterOptions());
+  explicit ShapeFilter(const RigModel& rig, const FilterOptions& options = FilterOptions());
 
   /// One sample (sensor frames, tesla, raw: offsets are subtracted here) at
   /// time t_s (seconds, any origin, increasing). Bit i of exclude_mask
@@ -366,12 +364,12 @@ std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std::vecto
 /// Filters a recording (frames q_T[k] at times t_s[k]) and smooths it.
 /// `filtered`, when given, receives the filter's estimates.
 template <int N>
-std::vector<FilterEstimate> filter_and_smooth(const Setup& setup, const std::vector<Eigen::Matrix<double, N, 1>>& q_T,
+std::vector<FilterEstimate> filter_and_smooth(const RigModel& rig, const std::vector<Eigen::Matrix<double, N, 1>>& q_T,
                                               const std::vector<double>& t_s,
                                               const FilterOptions& options = FilterOptions(),
                                               std::vector<FilterEstimate>* filtered = nullptr) {
   if (q_T.size() != t_s.size()) throw std::invalid_argument("filter_and_smooth: frames and times differ in number");
-  ShapeFilter<N> filter(setup, options);
+  ShapeFilter<N> filter(rig, options);
   std::vector<FilterStepRecord> records;
   records.reserve(q_T.size());
   if (filtered != nullptr) {
@@ -414,11 +412,11 @@ inline const char* to_string(FilterReinitCause cause) {
 }
 
 template <int N>
-ShapeFilter<N>::ShapeFilter(const Setup& setup, const FilterOptions& options)
-    : estimator_(setup), options_(options), num_channels_(setup.num_channels()) {
+ShapeFilter<N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
+    : estimator_(rig), options_(options), num_channels_(rig.num_channels()) {
   const int n = num_channels_;
   if (N != Eigen::Dynamic && N != n) {
-    throw std::invalid_argument("ShapeFilter<" + std::to_string(N) + ">: the setup has " + std::to_string(n) +
+    throw std::invalid_argument("ShapeFilter<" + std::to_string(N) + ">: the rig has " + std::to_string(n) +
                                 " channels");
   }
   const FilterOptions& o = options_;
@@ -432,16 +430,16 @@ ShapeFilter<N>::ShapeFilter(const Setup& setup, const FilterOptions& options)
       !(o.noise_scale_window_s > 0.0) || !(o.min_noise_scale > 0.0) || !(o.max_noise_scale >= o.min_noise_scale)) {
     throw std::invalid_argument("filter options out of range (see include/ballchain/shape_filter.hpp)");
   }
-  const Eigen::VectorXd sigma = o.sigma_T.size() == 0 ? channel_sigma_T(setup) : o.sigma_T;
+  const Eigen::VectorXd sigma = o.sigma_T.size() == 0 ? rig.channel_sigma_T() : o.sigma_T;
   if (sigma.size() != n || !(sigma.array() > 0.0).all() || !sigma.allFinite()) {
     throw std::invalid_argument("filter sigma_T: need " + std::to_string(n) + " positive entries");
   }
   sigma_T_ = (sigma.array().square() + o.model_sigma_T * o.model_sigma_T).sqrt().matrix();
   offset_T_.resize(n);
   range_T_.resize(n);
-  for (int j = 0; j < setup.num_sensors(); ++j) {
-    offset_T_.template segment<3>(3 * j) = setup.sensors[j].offset_T;
-    range_T_.template segment<3>(3 * j).setConstant(setup.sensors[j].range_T);
+  for (int j = 0; j < rig.num_sensors(); ++j) {
+    offset_T_.template segment<3>(3 * j) = rig.sensors[j].offset_T;
+    range_T_.template segment<3>(3 * j).setConstant(rig.sensors[j].range_T);
   }
   gate_.resize(static_cast<std::size_t>(n) + 1);
   for (int k = 0; k <= n; ++k) {
@@ -1001,5 +999,12 @@ inline std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std
   }
   return out;
 }
+
+// Compiled once in the ballchain::model library (estimator_instances.cpp);
+// define BALLCHAIN_HEADER_ONLY to instantiate them in your own code instead.
+#ifndef BALLCHAIN_HEADER_ONLY
+extern template class ShapeFilter<Eigen::Dynamic>;
+extern template class ShapeFilter<12>;
+#endif
 
 }  // namespace ballchain

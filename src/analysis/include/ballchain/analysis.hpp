@@ -1,19 +1,12 @@
 #pragma once
-// The paper's analyses, and a simulated rig to run its experiment on.
+// The paper's analyses, run on the model and on simulated rigs
+// (simulated_rig.hpp).
 //
 // - observability_grid: chi = sigma_min / sigma_max of J = dq/dgamma over a
 //   (phi, psi) grid (docs/design.md section 2, the paper's Fig. 3).
 // - sensitivity_analysis: the paper's Monte Carlo: Gaussian noise of
 //   sigma = noise_pct / 3 % of the field on every channel, cold-start
 //   estimates, max and mean tip error in % of the chain length.
-// - reading_lsb_T (noise: datasheet_noise_T / channel_sigma_T in channel_noise.hpp): each channel's
-//   MLX90393 noise (datasheet, sensor_noise.hpp, at the sensor's settings;
-//   or the noise `tare` measured) and LSB.
-// - RigErrorModel / SimulatedRig: a rig whose truth differs from its setup
-//   file (magnets, sensor placement and orientation, base mount, background
-//   field) measured by MLX90393s (datasheet noise and quantisation at each
-//   sensor's settings); every term is a named, documented field
-//   (docs/accuracy.md).
 // - run_experiment: the paper's experiment (its grid of fixtures) on such a
 //   rig, with the paper's method (tare + region gains + Algorithm 1, N = 2)
 //   and ballchain's (tare + model identification) side by side, per plane,
@@ -25,7 +18,7 @@
 //   gives per frame and filtered; recommends the lowest filtered error.
 //
 // Offline analysis code: allocates freely, not for the real-time path.
-// Depends on Eigen and Ceres only (through the estimator and calibration).
+// Layer: above model, setup, simulation and calibration (docs/architecture.md).
 
 #include <Eigen/Core>
 #include <cstdint>
@@ -38,13 +31,9 @@
 #include "ballchain/channel_noise.hpp"
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
+#include "ballchain/simulated_rig.hpp"
 
 namespace ballchain {
-
-/// The rotation matrix exp([w]x) of a rotation vector w (axis w / |w|,
-/// angle |w| rad); the identity for w = 0. Used for every small rotation
-/// correction (rig errors, identified base and sensor rotations).
-Eigen::Matrix3d exp_so3(const Eigen::Vector3d& w);
 
 // ---------------------------------------------------------------------------
 // Observability
@@ -99,113 +88,6 @@ struct SensitivityRow {
 /// draws from its own generator seeded from (seed, its index), so a row does
 /// not depend on which other rows are computed.
 std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const SensitivityOptions& options);
-
-// ---------------------------------------------------------------------------
-// Sensor noise of a setup
-
-/// Per channel: one LSB at each sensor's GAIN_SEL and RES (HALLCONF 0xC,
-/// the datasheet's sensitivity times 2^RES; 0.150 / 0.242 uT at GAIN_SEL 7,
-/// RES 0), tesla.
-Eigen::VectorXd reading_lsb_T(const Setup& setup);
-/// Time of one frame at the setup's settings: the slowest sensor's
-/// mlx90393_measurement_time_us (2033 us at the firmware default).
-int frame_period_us(const Setup& setup);
-
-// ---------------------------------------------------------------------------
-// Simulated rig
-
-/// Error model of a real rig. Defaults: MLX90393 noise and quantisation at
-/// each sensor's settings (the datasheet; the firmware's GAIN_SEL 7, RES 0,
-/// HALLCONF 0xC, OSR 0, DIG_FILT 2 when the setup names none) and typical
-/// tolerances of a hand-built rig. See docs/accuracy.md for the sources.
-struct RigErrorModel {
-  /// MLX90393 RMS noise per reading, x/y and z axes, tesla. Empty: each
-  /// sensor's datasheet figure at its settings (datasheet_noise_T: 3.04 /
-  /// 4.63 uT at the firmware default); a value: that on every sensor.
-  std::optional<double> noise_xy_T, noise_z_T;
-  /// One LSB, readings are rounded to it. Empty: each sensor's at its
-  /// GAIN_SEL and RES (reading_lsb_T: 0.150 / 0.242 uT at GAIN_SEL 7,
-  /// RES 0); a value: that on every sensor, 0 disables quantisation.
-  std::optional<double> lsb_xy_T, lsb_z_T;
-  /// Sensor placement: each coordinate of p_sj off by N(0, sigma).
-  double sensor_position_sigma_m = 0.5e-3;
-  /// Sensor orientation: a rotation vector with N(0, sigma) components.
-  double sensor_rotation_sigma_rad = 1.0 * 3.14159265358979323846 / 180.0;
-  /// Magnets: the chain's mean moment is off nominal by N(0, chain sigma)
-  /// (grade, batch), each ball by a further N(0, ball sigma).
-  double moment_chain_sigma = 0.03;
-  double moment_ball_sigma = 0.01;
-  /// Base mount: position N(0, sigma) per axis, rotation vector N(0, sigma).
-  double base_position_sigma_m = 1.0e-3;
-  double base_rotation_sigma_rad = 0.5 * 3.14159265358979323846 / 180.0;
-  /// Background at each sensor: Earth's field (magnitude, random direction,
-  /// the same in the world frame at every sensor) plus a board offset
-  /// N(0, sigma) per axis. Removed by the tare.
-  double earth_field_T = 50e-6;
-  double board_offset_sigma_T = 5e-6;
-  /// Residual background: drift between the tare and the measurement,
-  /// N(0, sigma) per channel, fixed for a run.
-  double background_drift_sigma_T = 1.0e-6;
-
-  /// No error at all (a perfect rig read by perfect sensors).
-  static RigErrorModel none();
-  /// This model with every source but one set to zero: "sensor_noise"
-  /// (noise and quantisation), "sensor_position", "sensor_orientation",
-  /// "magnet_moment", "base_pose", "background_residual" (drift). Earth
-  /// field and board offsets are kept (the tare removes them). Throws
-  /// std::invalid_argument for another name.
-  RigErrorModel only(const std::string& source) const;
-  static const std::vector<std::string>& source_names();
-  /// Per-channel noise and LSB this model gives the sensors of `setup`.
-  Eigen::VectorXd noise_T(const Setup& setup) const;
-  Eigen::VectorXd lsb_T(const Setup& setup) const;
-};
-
-/// A rig: the truth (geometry, moments) behind a nominal setup file, its
-/// background field and drift, and the sensors' noise and quantisation.
-class SimulatedRig {
- public:
-  /// Draws the rig's deviations from `nominal` with `rng`.
-  SimulatedRig(const Setup& nominal, const RigErrorModel& errors, std::mt19937_64& rng);
-  /// A rig with given truth: `truth` (its offset_T are the background).
-  SimulatedRig(const Setup& truth, const RigErrorModel& sensor_errors);
-
-  /// The true setup (true moments, base, sensor poses; offset_T = background).
-  const Setup& truth() const { return truth_; }
-  /// Per-channel RMS noise and LSB of the readings (RigErrorModel::noise_T, lsb_T).
-  const Eigen::VectorXd& noise_T() const { return noise_T_; }
-  const Eigen::VectorXd& lsb_T() const { return lsb_T_; }
-  /// Background in each sensor frame at tare time (3m).
-  const Eigen::VectorXd& background_T() const { return background_T_; }
-
-  /// One frame at shape gamma (sensor frames, tesla): field + background
-  /// (+ drift after start_run) + noise, quantised.
-  Eigen::VectorXd frame(const Eigen::Vector2d& gamma, std::mt19937_64& rng) const;
-  /// The same, of the field `field_T` (sensor frames, without background).
-  Eigen::VectorXd read(const Eigen::VectorXd& field_T, std::mt19937_64& rng) const;
-  /// One frame with the chain absent.
-  Eigen::VectorXd empty_frame(std::mt19937_64& rng) const;
-  /// The background drifts by its residual N(0, drift sigma) from now on.
-  void start_run(std::mt19937_64& rng);
-
- private:
-  Setup truth_;
-  FieldModel model_;
-  RigErrorModel errors_;
-  Eigen::VectorXd noise_T_, lsb_T_;
-  Eigen::VectorXd background_T_;
-  Eigen::VectorXd drift_T_;
-};
-
-/// A labelled frame: the true shape and the raw measurement.
-struct LabelledFrame {
-  Eigen::Vector2d gamma = Eigen::Vector2d::Zero();
-  Eigen::VectorXd field_T;
-};
-
-/// The paper's fixture grid (phi, psi) = (j 90, k 30) deg, j = 0..4,
-/// k = 0..6, in degrees, j-major.
-std::vector<Eigen::Vector2d> paper_experiment_grid_deg();
 
 // ---------------------------------------------------------------------------
 // Tip error statistics

@@ -39,7 +39,7 @@
 #include <string>
 #include <vector>
 
-#include "ballchain/analysis.hpp"
+#include "ballchain/labelled_frame.hpp"
 #include "ballchain/setup.hpp"
 
 namespace ballchain {

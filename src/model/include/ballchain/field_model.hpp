@@ -17,7 +17,7 @@
 
 #include "ballchain/chain_kinematics.hpp"
 #include "ballchain/dipole.hpp"
-#include "ballchain/setup.hpp"
+#include "ballchain/rig_model.hpp"
 
 namespace ballchain {
 
@@ -26,17 +26,19 @@ class FieldModel {
   using Jacobian3x2 = Eigen::Matrix<T, 3, 2, Eigen::RowMajor>;
 
  public:
-  explicit FieldModel(const Setup& setup)
-      : num_balls_(setup.chain.num_balls),
-        ball_diameter_m_(setup.chain.ball_diameter_m),
-        moment_Am2_(setup.chain.moment_Am2),
-        world_R_base_(setup.world_T_base.linear()),
-        world_p_base_m_(setup.world_T_base.translation()),
-        world_p_sensor_m_(3, setup.num_sensors()),
-        world_R_sensor_(setup.sensors.size()) {
-    for (int j = 0; j < setup.num_sensors(); ++j) {
-      world_p_sensor_m_.col(j) = setup.sensors[j].world_p_sensor_m;
-      world_R_sensor_[j] = setup.sensors[j].world_R_sensor;
+  /// The chain, the base and the sensors' poses of `rig` (its offsets,
+  /// noise and options are the estimator's business).
+  explicit FieldModel(const RigModel& rig)
+      : num_balls_(rig.chain.num_balls),
+        ball_diameter_m_(rig.chain.ball_diameter_m),
+        moment_Am2_(rig.chain.moment_Am2),
+        world_R_base_(rig.world_T_base.linear()),
+        world_p_base_m_(rig.world_T_base.translation()),
+        world_p_sensor_m_(3, rig.num_sensors()),
+        world_R_sensor_(rig.sensors.size()) {
+    for (int j = 0; j < rig.num_sensors(); ++j) {
+      world_p_sensor_m_.col(j) = rig.sensors[j].world_p_sensor_m;
+      world_R_sensor_[j] = rig.sensors[j].world_R_sensor;
     }
   }
 

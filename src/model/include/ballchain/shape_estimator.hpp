@@ -37,10 +37,9 @@
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
-#include "ballchain/channel_noise.hpp"
 #include "ballchain/estimator_options.hpp"
 #include "ballchain/field_model.hpp"
-#include "ballchain/setup.hpp"
+#include "ballchain/rig_model.hpp"
 
 namespace ballchain {
 
@@ -114,8 +113,8 @@ class ShapeEstimator {
 
   /// Throws std::invalid_argument when kNumChannels does not match the setup
   /// or the options are out of range (start-up only).
-  explicit ShapeEstimator(const Setup& setup) : ShapeEstimator(setup, setup.estimator) {}
-  ShapeEstimator(const Setup& setup, const EstimatorOptions& options);
+  explicit ShapeEstimator(const RigModel& rig) : ShapeEstimator(rig, rig.estimator) {}
+  ShapeEstimator(const RigModel& rig, const EstimatorOptions& options);
 
   /// Warm-started estimate along a stream of samples (sensor frames, tesla,
   /// raw: the setup's offsets are subtracted here).
@@ -290,10 +289,10 @@ bool ShapeEstimator<N>::Residual<P>::operator()(const double* x, double* residua
 }
 
 template <int N>
-ShapeEstimator<N>::ShapeEstimator(const Setup& setup, const EstimatorOptions& options)
-    : model_(setup), options_(options), num_channels_(setup.num_channels()) {
+ShapeEstimator<N>::ShapeEstimator(const RigModel& rig, const EstimatorOptions& options)
+    : model_(rig), options_(options), num_channels_(rig.num_channels()) {
   if (N != Eigen::Dynamic && N != num_channels_) {
-    throw std::invalid_argument("ShapeEstimator<" + std::to_string(N) + ">: the setup has " +
+    throw std::invalid_argument("ShapeEstimator<" + std::to_string(N) + ">: the rig has " +
                                 std::to_string(num_channels_) + " channels");
   }
   if (options_.cold_start_candidates < 1 || options_.cold_start_candidates > kMaxCandidates) {
@@ -307,14 +306,14 @@ ShapeEstimator<N>::ShapeEstimator(const Setup& setup, const EstimatorOptions& op
   const int n = num_channels_;
   offset_T_.resize(n);
   range_T_.resize(n);
-  for (int j = 0; j < setup.num_sensors(); ++j) {
-    offset_T_.template segment<3>(3 * j) = setup.sensors[j].offset_T;
-    range_T_.template segment<3>(3 * j).setConstant(setup.sensors[j].range_T);
+  for (int j = 0; j < rig.num_sensors(); ++j) {
+    offset_T_.template segment<3>(3 * j) = rig.sensors[j].offset_T;
+    range_T_.template segment<3>(3 * j).setConstant(rig.sensors[j].range_T);
   }
-  const Eigen::VectorXd sigma = channel_sigma_T(setup);
+  const Eigen::VectorXd sigma = rig.channel_sigma_T();
   noise_ratio_ = sigma / sigma.minCoeff();
   base_gain_ = noise_ratio_.cwiseInverse() / kDefaultGainScale_T;
-  for (const RegionGain& g : setup.region_gains) {
+  for (const RegionGain& g : rig.region_gains) {
     region_centres_.push_back(g.gamma);
     region_gains_.push_back(g.gain);
   }
@@ -645,5 +644,12 @@ ShapeEstimate ShapeEstimator<N>::track(const Channels& q_meas_T) {
   track_rms_T_ = (lost || track_rms_T_ == 0.0) ? result.residual_rms_T : 0.9 * track_rms_T_ + 0.1 * result.residual_rms_T;
   return result;
 }
+
+// Compiled once in the ballchain::model library (estimator_instances.cpp);
+// define BALLCHAIN_HEADER_ONLY to instantiate them in your own code instead.
+#ifndef BALLCHAIN_HEADER_ONLY
+extern template class ShapeEstimator<Eigen::Dynamic>;
+extern template class ShapeEstimator<12>;
+#endif
 
 }  // namespace ballchain

@@ -4,7 +4,8 @@
 // its measurement settings (its `settings:`, or the firmware defaults
 // GAIN_SEL 7, OSR 0, DIG_FILT 2) through the datasheet table of
 // sensor_noise.hpp: (x, y, z) = (xy, xy, z).
-// One definition for the estimator's weights and the filter's noise.
+// One definition for the estimator's weights and the filter's noise (through
+// rig_model(), setup.hpp), the calibration and the analyses.
 
 #include <Eigen/Core>
 
@@ -39,5 +40,10 @@ inline Eigen::VectorXd channel_sigma_T(const Setup& setup) {
     if (setup.sensors[j].noise_T) sigma.segment<3>(3 * j) = *setup.sensors[j].noise_T;
   return sigma;
 }
+
+/// Per channel: one LSB at each sensor's GAIN_SEL and RES (HALLCONF 0xC,
+/// the datasheet's sensitivity times 2^RES; 0.150 / 0.242 uT at GAIN_SEL 7,
+/// RES 0), tesla.
+Eigen::VectorXd reading_lsb_T(const Setup& setup);
 
 }  // namespace ballchain

@@ -1,5 +1,5 @@
 // Calibration: tare, the paper's region gains, model identification with
-// ceres::Problem (see include/ballchain/calibration.hpp for the maths).
+// ceres::Problem (see ballchain/calibration.hpp for the maths).
 
 #include "ballchain/calibration.hpp"
 
@@ -19,7 +19,9 @@
 #include "ballchain/atomic_file.hpp"
 #include "ballchain/chain_kinematics.hpp"
 #include "ballchain/dipole.hpp"
+#include "ballchain/channel_noise.hpp"
 #include "ballchain/field_model.hpp"
+#include "ballchain/so3.hpp"
 
 namespace ballchain {
 namespace {
@@ -345,7 +347,7 @@ std::vector<RegionGain> compute_region_gains(const Setup& setup, const std::vect
                                              const RegionGainOptions& options) {
   check_frames(setup, frames, "region gains");
   if (!(options.floor_T > 0.0)) throw CalibrationError("region gains: floor_T must be positive");
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const int n = setup.num_channels();
   Eigen::VectorXd offset(n);
   for (int j = 0; j < setup.num_sensors(); ++j) offset.segment<3>(3 * j) = setup.sensors[j].offset_T;

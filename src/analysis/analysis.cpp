@@ -1,4 +1,4 @@
-// The paper's analyses and the simulated experiment (include/ballchain/analysis.hpp).
+// The paper's analyses and the simulated experiment (ballchain/analysis.hpp).
 
 #include "ballchain/analysis.hpp"
 
@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include "ballchain/calibration.hpp"
+#include "ballchain/constants.hpp"
 #include "ballchain/chain_kinematics.hpp"
 #include "ballchain/channel_noise.hpp"
 #include "ballchain/sensor_noise.hpp"
@@ -19,8 +20,6 @@
 namespace ballchain {
 namespace {
 
-constexpr double kDeg = kPi / 180.0;
-
 std::vector<double> inclusive_range(double lo, double hi, double step) {
   std::vector<double> v;
   const int n = static_cast<int>(std::floor((hi - lo) / step + 1e-9));
@@ -29,18 +28,7 @@ std::vector<double> inclusive_range(double lo, double hi, double step) {
   return v;
 }
 
-Eigen::Vector3d normal3(std::mt19937_64& rng, double sigma) {
-  std::normal_distribution<double> n(0.0, 1.0);
-  const double x = n(rng), y = n(rng), z = n(rng);
-  return sigma * Eigen::Vector3d(x, y, z);
-}
-
 }  // namespace
-
-Eigen::Matrix3d exp_so3(const Eigen::Vector3d& w) {
-  const double a = w.norm();
-  return a > 0.0 ? Eigen::AngleAxisd(a, w / a).toRotationMatrix() : Eigen::Matrix3d::Identity();
-}
 
 // ---------------------------------------------------------------------------
 // Observability
@@ -53,14 +41,14 @@ double observability_chi(const FieldModel& model, const Eigen::Vector2d& gamma) 
 
 std::vector<ObservabilityPoint> observability_grid(const Setup& setup, double phi_step_deg, double psi_step_deg) {
   if (!(phi_step_deg > 0.0) || !(psi_step_deg > 0.0)) throw std::invalid_argument("grid steps must be positive");
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   std::vector<ObservabilityPoint> out;
   for (double psi : inclusive_range(0.0, 180.0, psi_step_deg)) {
     for (double phi : inclusive_range(-180.0, 180.0, phi_step_deg)) {
       ObservabilityPoint p;
       p.phi_deg = phi;
       p.psi_deg = psi;
-      p.chi_pct = 100.0 * observability_chi(model, gamma_from_phi_psi(phi * kDeg, psi * kDeg));
+      p.chi_pct = 100.0 * observability_chi(model, gamma_from_phi_psi(phi * kRadPerDeg, psi * kRadPerDeg));
       out.push_back(p);
     }
   }
@@ -78,7 +66,7 @@ std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const Sensi
   // estimator without region gains), not the datasheet's z / xy ratio.
   Setup uniform = setup;
   for (SensorSpec& s : uniform.sensors) s.noise_T = Eigen::Vector3d::Constant(1e-6);
-  ShapeEstimator<> estimator(uniform);
+  ShapeEstimator<> estimator(rig_model(uniform));
   const FieldModel& model = estimator.model();
   const double length_m = model.chain_length_m();
   std::vector<SensitivityRow> rows;
@@ -86,7 +74,7 @@ std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const Sensi
   int config = 0;
   for (double phi : options.phi_deg) {
     for (double psi : options.psi_deg) {
-      const Eigen::Vector2d gamma = gamma_from_phi_psi(phi * kDeg, psi * kDeg);
+      const Eigen::Vector2d gamma = gamma_from_phi_psi(phi * kRadPerDeg, psi * kRadPerDeg);
       const Eigen::VectorXd q = model.field_T(gamma);
       const Eigen::Vector3d tip = model.tip_m(gamma);
       for (std::size_t l = 0; l < options.noise_pct.size(); ++l) {
@@ -120,169 +108,6 @@ std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const Sensi
     }
   }
   return rows;
-}
-
-// ---------------------------------------------------------------------------
-// Sensor noise of a setup
-
-namespace {
-SensorSettings settings_of(const SensorSpec& s) { return s.settings.value_or(SensorSettings{}); }
-}  // namespace
-
-Eigen::VectorXd reading_lsb_T(const Setup& setup) {
-  Eigen::VectorXd lsb(setup.num_channels());
-  for (int j = 0; j < setup.num_sensors(); ++j) {
-    const SensorSettings c = settings_of(setup.sensors[j]);
-    for (int a = 0; a < 3; ++a) {
-      const double sens_uT = a == 2 ? kMlx90393SensitivityZ_uT[c.gain_sel] : kMlx90393SensitivityXY_uT[c.gain_sel];
-      lsb[3 * j + a] = 1e-6 * sens_uT * static_cast<double>(1 << c.res[a]);
-    }
-  }
-  return lsb;
-}
-
-int frame_period_us(const Setup& setup) {
-  int period = 0;
-  for (const SensorSpec& s : setup.sensors) {
-    const SensorSettings c = settings_of(s);
-    period = std::max(period, mlx90393_measurement_time_us(c.osr, c.dig_filt));
-  }
-  return period;
-}
-
-// ---------------------------------------------------------------------------
-// Simulated rig
-
-RigErrorModel RigErrorModel::none() {
-  RigErrorModel e;
-  e.noise_xy_T = e.noise_z_T = e.lsb_xy_T = e.lsb_z_T = 0.0;
-  e.sensor_position_sigma_m = e.sensor_rotation_sigma_rad = 0.0;
-  e.moment_chain_sigma = e.moment_ball_sigma = 0.0;
-  e.base_position_sigma_m = e.base_rotation_sigma_rad = 0.0;
-  e.earth_field_T = e.board_offset_sigma_T = e.background_drift_sigma_T = 0.0;
-  return e;
-}
-
-const std::vector<std::string>& RigErrorModel::source_names() {
-  static const std::vector<std::string> names{"sensor_noise",  "sensor_position", "sensor_orientation",
-                                              "magnet_moment", "base_pose",       "background_residual"};
-  return names;
-}
-
-RigErrorModel RigErrorModel::only(const std::string& source) const {
-  RigErrorModel e = none();
-  e.earth_field_T = earth_field_T;
-  e.board_offset_sigma_T = board_offset_sigma_T;
-  if (source == "sensor_noise") {
-    e.noise_xy_T = noise_xy_T;
-    e.noise_z_T = noise_z_T;
-    e.lsb_xy_T = lsb_xy_T;
-    e.lsb_z_T = lsb_z_T;
-  } else if (source == "sensor_position") {
-    e.sensor_position_sigma_m = sensor_position_sigma_m;
-  } else if (source == "sensor_orientation") {
-    e.sensor_rotation_sigma_rad = sensor_rotation_sigma_rad;
-  } else if (source == "magnet_moment") {
-    e.moment_chain_sigma = moment_chain_sigma;
-    e.moment_ball_sigma = moment_ball_sigma;
-  } else if (source == "base_pose") {
-    e.base_position_sigma_m = base_position_sigma_m;
-    e.base_rotation_sigma_rad = base_rotation_sigma_rad;
-  } else if (source == "background_residual") {
-    e.background_drift_sigma_T = background_drift_sigma_T;
-  } else {
-    throw std::invalid_argument("unknown error source '" + source + "'");
-  }
-  return e;
-}
-
-namespace {
-// Per channel: the datasheet's value (from) unless the model fixes one for
-// x/y and one for z.
-Eigen::VectorXd per_channel(Eigen::VectorXd from, const std::optional<double>& xy, const std::optional<double>& z) {
-  for (int i = 0; i < from.size(); ++i) {
-    const std::optional<double>& v = i % 3 == 2 ? z : xy;
-    if (v) from[i] = *v;
-  }
-  return from;
-}
-}  // namespace
-
-Eigen::VectorXd RigErrorModel::noise_T(const Setup& setup) const {
-  return per_channel(datasheet_noise_T(setup), noise_xy_T, noise_z_T);
-}
-
-Eigen::VectorXd RigErrorModel::lsb_T(const Setup& setup) const {
-  return per_channel(reading_lsb_T(setup), lsb_xy_T, lsb_z_T);
-}
-
-namespace {
-
-Setup draw_truth(const Setup& nominal, const RigErrorModel& e, std::mt19937_64& rng) {
-  std::normal_distribution<double> normal(0.0, 1.0);
-  Setup truth = nominal;
-  const double chain_factor = 1.0 + e.moment_chain_sigma * normal(rng);
-  for (double& mu : truth.chain.moment_Am2) mu *= chain_factor * (1.0 + e.moment_ball_sigma * normal(rng));
-  truth.world_T_base.translation() += normal3(rng, e.base_position_sigma_m);
-  truth.world_T_base.linear() = exp_so3(normal3(rng, e.base_rotation_sigma_rad)) * nominal.world_T_base.linear();
-  for (SensorSpec& s : truth.sensors) {
-    s.world_p_sensor_m += normal3(rng, e.sensor_position_sigma_m);
-    s.world_R_sensor = exp_so3(normal3(rng, e.sensor_rotation_sigma_rad)) * s.world_R_sensor;
-  }
-  // Earth's field: one world vector in a random direction.
-  Eigen::Vector3d earth = normal3(rng, 1.0);
-  earth = earth.norm() > 0 ? Eigen::Vector3d(e.earth_field_T * earth.normalized()) : Eigen::Vector3d::Zero();
-  for (SensorSpec& s : truth.sensors) s.offset_T = s.world_R_sensor.transpose() * earth + normal3(rng, e.board_offset_sigma_T);
-  return truth;
-}
-
-}  // namespace
-
-SimulatedRig::SimulatedRig(const Setup& nominal, const RigErrorModel& errors, std::mt19937_64& rng)
-    : SimulatedRig(draw_truth(nominal, errors, rng), errors) {}
-
-SimulatedRig::SimulatedRig(const Setup& truth, const RigErrorModel& sensor_errors)
-    : truth_(truth), model_(truth), errors_(sensor_errors) {
-  for (const std::optional<double>* v : {&errors_.noise_xy_T, &errors_.noise_z_T, &errors_.lsb_xy_T, &errors_.lsb_z_T}) {
-    if (*v && !(**v >= 0.0 && std::isfinite(**v))) throw std::invalid_argument("rig noise and LSB must be >= 0 and finite");
-  }
-  noise_T_ = errors_.noise_T(truth);
-  lsb_T_ = errors_.lsb_T(truth);
-  background_T_.resize(truth.num_channels());
-  for (int j = 0; j < truth.num_sensors(); ++j) background_T_.segment<3>(3 * j) = truth.sensors[j].offset_T;
-  drift_T_ = Eigen::VectorXd::Zero(truth.num_channels());
-}
-
-void SimulatedRig::start_run(std::mt19937_64& rng) {
-  std::normal_distribution<double> normal(0.0, 1.0);
-  for (int i = 0; i < drift_T_.size(); ++i) drift_T_[i] = errors_.background_drift_sigma_T * normal(rng);
-}
-
-Eigen::VectorXd SimulatedRig::read(const Eigen::VectorXd& field_T, std::mt19937_64& rng) const {
-  std::normal_distribution<double> normal(0.0, 1.0);
-  Eigen::VectorXd out(field_T.size());
-  for (int i = 0; i < field_T.size(); ++i) {
-    double v = field_T[i] + background_T_[i] + drift_T_[i] + noise_T_[i] * normal(rng);
-    if (lsb_T_[i] > 0.0) v = lsb_T_[i] * std::round(v / lsb_T_[i]);
-    out[i] = v;
-  }
-  return out;
-}
-
-Eigen::VectorXd SimulatedRig::frame(const Eigen::Vector2d& gamma, std::mt19937_64& rng) const {
-  return read(model_.field_T(gamma), rng);
-}
-
-Eigen::VectorXd SimulatedRig::empty_frame(std::mt19937_64& rng) const {
-  return read(Eigen::VectorXd::Zero(truth_.num_channels()), rng);
-}
-
-std::vector<Eigen::Vector2d> paper_experiment_grid_deg() {
-  std::vector<Eigen::Vector2d> grid;
-  for (int j = 0; j <= 4; ++j) {
-    for (int k = 0; k <= 6; ++k) grid.emplace_back(90.0 * j, 30.0 * k);
-  }
-  return grid;
 }
 
 // ---------------------------------------------------------------------------
@@ -382,10 +207,10 @@ std::vector<int> visiting_order() {
 
 Path fixture_path(const std::vector<Eigen::Vector2d>& grid_deg, const ExperimentOptions& o) {
   const std::vector<int> order = visiting_order();
-  Path path(grid_deg[order[0]] * kDeg);
+  Path path(grid_deg[order[0]] * kRadPerDeg);
   path.hold(o.hold_s, order[0]);
   for (std::size_t i = 1; i < order.size(); ++i) {
-    const Eigen::Vector2d to = grid_deg[order[i]] * kDeg;
+    const Eigen::Vector2d to = grid_deg[order[i]] * kRadPerDeg;
     path.move(to, std::max(o.min_move_s, (to - path.end()).norm() / o.move_speed_rad_s));
     path.hold(o.hold_s, order[i]);
   }
@@ -399,7 +224,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
   std::seed_seq seq{static_cast<std::uint64_t>(options.seed), stream};
   std::mt19937_64 rng(seq);
   SimulatedRig rig(nominal, errors, rng);
-  const FieldModel truth_model(rig.truth());
+  const FieldModel truth_model(rig_model(rig.truth()));
 
   std::vector<Eigen::VectorXd> empty;
   for (int i = 0; i < options.tare_frames; ++i) empty.push_back(rig.empty_frame(rng));
@@ -409,7 +234,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
   const std::vector<Eigen::Vector2d> grid = paper_experiment_grid_deg();
   std::vector<LabelledFrame> calibration;
   for (const Eigen::Vector2d& shape_deg : grid) {
-    const Eigen::Vector2d gamma = gamma_from_phi_psi(shape_deg[0] * kDeg, shape_deg[1] * kDeg);
+    const Eigen::Vector2d gamma = gamma_from_phi_psi(shape_deg[0] * kRadPerDeg, shape_deg[1] * kRadPerDeg);
     for (int s = 0; s < options.samples; ++s) calibration.push_back({gamma, rig.frame(gamma, rng)});
   }
   // The paper's method: nominal model, tare, region gains, Algorithm 1 (N = 2).
@@ -450,12 +275,12 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
     const Setup* setup;
   };
   for (const Method& method : {Method{"paper", &paper}, Method{"ballchain", &calibrated}}) {
-    ShapeEstimator<> per_frame(*method.setup);
+    ShapeEstimator<> per_frame(rig_model(*method.setup));
     FilterOptions filter_options;
     filter_options.sigma_T = channel_sigma_T(*method.setup);
     std::vector<FilterEstimate> filtered;
     const std::vector<FilterEstimate> smoothed =
-        filter_and_smooth<Eigen::Dynamic>(*method.setup, frames, times, filter_options, &filtered);
+        filter_and_smooth<Eigen::Dynamic>(rig_model(*method.setup), frames, times, filter_options, &filtered);
     std::map<int, ShapeResult> shapes;
     for (std::size_t k = 0; k < frames.size(); ++k) {
       const ShapeEstimate e = per_frame.track(frames[k]);
@@ -638,7 +463,7 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
   if (o.motion != Motion::kHold && !(o.speed_rad_s > 0.0)) {
     throw std::invalid_argument("settings: a sweep or hand motion needs speed_rad_s > 0");
   }
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   Eigen::VectorXd offset(setup.num_channels());
   for (int j = 0; j < setup.num_sensors(); ++j) offset.segment<3>(3 * j) = setup.sensors[j].offset_T;
 
@@ -658,7 +483,7 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
     }
   }
 
-  const SensorSettings own = settings_of(setup.sensors.front());
+  const SensorSettings own = setup.sensors.front().settings_in_force();
   SettingsResult result;
   result.chain_length_m = setup.chain.length_m();
   for (int osr = 0; osr <= 3; ++osr) {
@@ -668,7 +493,7 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
       // another one: dropped, the datasheet's for this setting instead.
       Setup candidate = setup;
       for (SensorSpec& s : candidate.sensors) {
-        SensorSettings c = settings_of(s);
+        SensorSettings c = s.settings_in_force();
         c.osr = osr;
         c.dig_filt = dig_filt;
         s.settings = c;
@@ -696,8 +521,8 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
                           static_cast<std::uint64_t>(osr), static_cast<std::uint64_t>(dig_filt), std::uint64_t{1}};
         std::mt19937_64 rng(seq);
         std::normal_distribution<double> normal(0.0, 1.0);
-        ShapeEstimator<> per_frame(candidate);
-        ShapeFilter<> filter(candidate, filter_options);
+        ShapeEstimator<> per_frame(rig_model(candidate));
+        ShapeFilter<> filter(rig_model(candidate), filter_options);
         std::vector<Eigen::Vector3d> tip_track(frames), tip_filter(frames);
         for (int k = 0; k < frames; ++k) {
           const double t_mid = (k + 0.5) * T;

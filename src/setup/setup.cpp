@@ -13,7 +13,8 @@
 #include <utility>
 
 #include "ballchain/atomic_file.hpp"
-#include "ballchain/dipole.hpp"
+#include "ballchain/channel_noise.hpp"
+#include "ballchain/constants.hpp"
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/field_model.hpp"
 
@@ -22,6 +23,26 @@ namespace ballchain {
 double sphere_moment_Am2(double remanence_T, double diameter_m) {
   const double volume_m3 = kPi * diameter_m * diameter_m * diameter_m / 6.0;
   return remanence_T * volume_m3 / kMu0;
+}
+
+RigModel rig_model(const Setup& setup) {
+  RigModel rig;
+  rig.chain = setup.chain;
+  rig.world_T_base = setup.world_T_base;
+  rig.region_gains = setup.region_gains;
+  rig.estimator = setup.estimator;
+  const Eigen::VectorXd sigma = channel_sigma_T(setup);
+  rig.sensors.resize(setup.sensors.size());
+  for (int j = 0; j < setup.num_sensors(); ++j) {
+    const SensorSpec& in = setup.sensors[j];
+    SensorModel& out = rig.sensors[j];
+    out.world_p_sensor_m = in.world_p_sensor_m;
+    out.world_R_sensor = in.world_R_sensor;
+    out.offset_T = in.offset_T;
+    out.range_T = in.range_T;
+    out.sigma_T = sigma.segment<3>(3 * j);
+  }
+  return rig;
 }
 
 int SensorSettings::period_us() const { return mlx90393_measurement_time_us(osr, dig_filt); }
@@ -258,7 +279,7 @@ void check_rotation(const Reader& in, const Eigen::Matrix3d& R, const std::strin
 
 std::string degrees(double rad) {
   std::ostringstream s;
-  s << std::lround(rad * 180.0 / kPi);
+  s << std::lround(rad * kDegPerRad);
   return s.str();
 }
 
@@ -319,7 +340,7 @@ void validate_setup(const Setup& setup, const std::string& source) {
   }
   // The dipole model is singular at a ball centre and meaningless inside a
   // ball: no sensor may be within a ball for any shape of the workspace.
-  const FieldModel model(setup);
+  const FieldModel model(rig_model(setup));
   const double radius_m = 0.5 * chain.ball_diameter_m;
   for (int i_psi = 0; i_psi <= 12; ++i_psi) {
     for (int i_phi = 0; i_phi < (i_psi == 0 ? 1 : 24); ++i_phi) {

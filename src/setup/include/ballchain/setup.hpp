@@ -14,19 +14,12 @@
 #include <vector>
 
 #include "ballchain/estimator_options.hpp"
+#include "ballchain/rig_model.hpp"
 
 namespace ballchain {
 
 /// Moment magnitude of a uniformly magnetised sphere: Br V / mu0, V = pi d^3 / 6.
 double sphere_moment_Am2(double remanence_T, double diameter_m);
-
-struct ChainSpec {
-  int num_balls = 0;
-  double ball_diameter_m = 0.0;
-  /// Per-ball moment magnitude mu_k, A m^2 (num_balls entries).
-  std::vector<double> moment_Am2;
-  double length_m() const { return num_balls * ball_diameter_m; }
-};
 
 /// MLX90393 measurement settings of one sensor (registers 0x00 and 0x02), as
 /// the board is asked to use them (CMD_SET_SETTINGS, docs/protocol.md). The
@@ -76,13 +69,8 @@ struct SensorSpec {
   /// `settings:` with this sensor's `settings:` over it); empty when the
   /// setup names none: the firmware's defaults, and nothing is sent.
   std::optional<SensorSettings> settings;
-};
-
-/// One row of the paper's Algorithm 1 table: a centre gamma_k and its
-/// per-channel gain K_k (3m entries).
-struct RegionGain {
-  Eigen::Vector2d gamma = Eigen::Vector2d::Zero();
-  Eigen::VectorXd gain;
+  /// The settings the sensor runs at: its own, else the firmware defaults.
+  SensorSettings settings_in_force() const { return settings.value_or(SensorSettings{}); }
 };
 
 struct Setup {
@@ -102,6 +90,15 @@ class SetupError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+/// The rig as the model and the estimators see it: poses, offsets, ranges,
+/// each sensor's noise (channel_noise.hpp: measured noise_T, else the
+/// datasheet's at its settings), region gains and estimator options.
+RigModel rig_model(const Setup& setup);
+
+/// Time of one frame at the setup's settings: the slowest sensor's
+/// mlx90393_measurement_time_us (2033 us at the firmware default).
+int frame_period_us(const Setup& setup);
 
 /// Reads and validates a setup file. Throws SetupError.
 Setup load_setup(const std::string& path);

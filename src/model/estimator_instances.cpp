@@ -1,0 +1,14 @@
+// The instantiations that shape_estimator.hpp and shape_filter.hpp declare
+// `extern template`: 12 channels (four sensors) and the dynamic size.
+
+#include "ballchain/shape_estimator.hpp"
+#include "ballchain/shape_filter.hpp"
+
+namespace ballchain {
+
+template class ShapeEstimator<Eigen::Dynamic>;
+template class ShapeEstimator<12>;
+template class ShapeFilter<Eigen::Dynamic>;
+template class ShapeFilter<12>;
+
+}  // namespace ballchain
