@@ -100,7 +100,10 @@ TEST(AnalyzeCli, EstimateReadsTheFieldCsv) {
       EXPECT_EQ(j["row"].get<int>(), row);
       // Rows jump by 30-90 deg: tracking may lose and recover; both are exact.
       const std::string status = j["status"].get<std::string>();
-      EXPECT_TRUE(status == "converged" || (std::string(mode) != "" && status == "lost_track_recovered")) << status;
+      EXPECT_EQ(status, "converged");
+      if (std::string(mode).empty()) {
+        EXPECT_FALSE(j["lost_track_recovered"].get<bool>());
+      }
       for (const char* key : {"gamma", "phi_deg", "psi_deg", "tip_m", "cost", "iterations"}) EXPECT_TRUE(j.contains(key));
       if (row < 7) {
         EXPECT_LT(j["tip_error_m"].get<double>(), 1e-6) << line;

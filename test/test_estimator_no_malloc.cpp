@@ -30,12 +30,12 @@ void run_without_heap(const ballchain::Setup& setup) {
   for (const auto& q : samples) {
     const ShapeEstimate e = estimator.track(q);
     converged += e.status == EstimateStatus::kConverged;
-    recovered += e.status == EstimateStatus::kLostTrackRecovered;
+    recovered += e.lost_track_recovered;
     on_boundary += e.psi_rad > kPi - 1e-12;
   }
   const ShapeEstimate cold = estimator.estimate(samples[45]);
   Eigen::internal::set_is_malloc_allowed(true);
-  EXPECT_EQ(converged + recovered, 50);
+  EXPECT_EQ(converged, 50);
   // Without a gain table the jump is detected as a lost track, so the
   // cold-start fallback inside track() ran under the guard too.
   if (setup.region_gains.empty()) {

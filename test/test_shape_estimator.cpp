@@ -114,7 +114,7 @@ TEST(Track, ErrorsAgreeWithTheReportedCovariance) {
     for (int c = 0; c < 12; ++c) q[c] += noise(rng);
     const ShapeEstimate e = estimator.track(q);
     ASSERT_NE(e.status, EstimateStatus::kInvalidInput);
-    ASSERT_FALSE(e.status == EstimateStatus::kLostTrackRecovered) << "frame " << i;
+    ASSERT_FALSE(e.lost_track_recovered) << "frame " << i;
     const Eigen::Vector2d dg = e.gamma - gamma;
     sum_gamma += dg.dot(e.gamma_cov.ldlt().solve(dg)) / 2.0;
     // The tip covariance is rank 2 (a 2-parameter shape): project onto its range.
@@ -141,7 +141,9 @@ TEST(Track, RecoversFromAJumpWithinOneFrame) {
   const Eigen::Vector2d after = gamma_from_phi_psi(0.3 + kPi, 2.6);  // the other side, bent far
   for (int i = 0; i < 20; ++i) ASSERT_EQ(estimator.track(field(model, before)).status, EstimateStatus::kConverged);
   const ShapeEstimate jump = estimator.track(field(model, after));
-  EXPECT_EQ(jump.status, EstimateStatus::kLostTrackRecovered);
+  EXPECT_TRUE(jump.lost_track_recovered);
+  EXPECT_EQ(jump.status, EstimateStatus::kConverged);
+  EXPECT_TRUE(jump.usable());
   EXPECT_TRUE(jump.cold_start);
   EXPECT_LT((jump.tip_m - model.tip_m(after)).norm(), 1e-6);
   const ShapeEstimate next = estimator.track(field(model, after));

@@ -497,7 +497,8 @@ TEST(Filter, JumpOfTheTruthReinitialises) {
       reinit_at = j;
       EXPECT_EQ(e.status, FilterStatus::kReinitialised);
       EXPECT_EQ(e.reinit_cause, FilterReinitCause::kConsecutiveRejections);
-      EXPECT_EQ(e.shape.status, EstimateStatus::kLostTrackRecovered);
+      EXPECT_TRUE(e.shape.lost_track_recovered);
+      EXPECT_TRUE(e.shape.usable());
       EXPECT_TRUE(e.shape.cold_start);
       EXPECT_LT(tip_error(model, e.shape, after), 5e-3);
     }

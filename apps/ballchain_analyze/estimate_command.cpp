@@ -22,6 +22,7 @@ nlohmann::ordered_json estimate_to_json(const ShapeEstimate& e) {
   record["psi_deg"] = e.psi_rad * 180.0 / kPi;
   record["tip_m"] = to_json(e.tip_m);
   record["status"] = to_string(e.status);
+  record["lost_track_recovered"] = e.lost_track_recovered;
   record["cost"] = e.cost;
   record["iterations"] = e.iterations;
   record["chi"] = e.chi;

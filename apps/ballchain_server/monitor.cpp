@@ -83,10 +83,9 @@ const char* status_name(const ballchain::shape_t& m) {
     }
   }
   switch (m.status) {
-    case 0: return "converged";
+    case 0: return m.lost_track_recovered ? "recovered" : "converged";
     case 1: return "iter-limit";
     case 2: return "invalid";
-    case 3: return "recovered";
     case 4: return "failure";
     default: return "?";
   }

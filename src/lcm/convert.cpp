@@ -80,6 +80,7 @@ shape_t to_message(const ShapeEstimate& e, std::int64_t utime, std::int32_t seq,
   msg.chi = e.chi;
   msg.iterations = static_cast<std::int16_t>(std::min(e.iterations, 32767));
   msg.status = static_cast<std::int8_t>(e.status);
+  msg.lost_track_recovered = e.lost_track_recovered;
   msg.latency_us = latency_us;
   msg.source = kSourcePerFrame;
   msg.filter_status = -1;

@@ -508,7 +508,7 @@ struct Server::Impl {
     window_latency_us.push_back(static_cast<std::int32_t>(std::min<std::int64_t>(published_us, 1 << 30)));
     std::lock_guard<std::mutex> lock(totals_mutex);
     ++estimates;
-    if (status == EstimateStatus::kConverged || status == EstimateStatus::kLostTrackRecovered) {
+    if (usable(msg)) {
       ++converged;
     } else {
       ++not_converged;

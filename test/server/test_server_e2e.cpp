@@ -146,7 +146,7 @@ TEST_F(ServerE2E, EstimatesAtLeast95PercentOfFramesAt500HzWithTipErrorsAsTheNois
   EXPECT_GE(sent, 0.9 * 500 * 3.5);  // the rate was really ~500 Hz
 
   int converged = 0;
-  for (const auto& s : c.shapes) converged += (s.msg.status == 0 || s.msg.status == 3);
+  for (const auto& s : c.shapes) converged += ballchain::lcm::usable(s.msg);
   EXPECT_GE(converged, static_cast<int>(0.99 * c.shapes.size()));
 
   const TipErrors e = tip_errors(c);

@@ -58,9 +58,8 @@ enum class EstimateStatus : std::int8_t {
   /// non-zero gain. gamma is the previous estimate (straight if none); the
   /// track is kept; cost, covariance and chi are 0.
   kInvalidInput = 2,
-  /// track() judged the warm start lost and the cold start found a better
-  /// minimum, which is returned (the track continues from it).
-  kLostTrackRecovered = 3,
+  // 3 is retired (0.1's kLostTrackRecovered: now ShapeEstimate::lost_track_recovered,
+  // beside the status of the solve that recovered).
   /// The model gave a non-finite field at every candidate (a sensor on a
   /// ball centre); gamma is the previous estimate.
   kSolverFailure = 4,
@@ -70,6 +69,9 @@ const char* to_string(EstimateStatus status);
 
 struct ShapeEstimate {
   EstimateStatus status = EstimateStatus::kInvalidInput;
+  /// The one test of "this estimate may be used": the solve converged (on a
+  /// warm start, a cold start or a recovery). Server, monitor and tests share it.
+  bool usable() const { return status == EstimateStatus::kConverged; }
   Eigen::Vector2d gamma = Eigen::Vector2d::Zero();
   double phi_rad = 0.0;
   double psi_rad = 0.0;
@@ -98,6 +100,10 @@ struct ShapeEstimate {
   std::uint64_t dropped_not_finite = 0, dropped_saturated = 0;
   /// This result came from the cold start (estimate(), or track()'s fallback).
   bool cold_start = false;
+  /// track() judged the warm start lost and the cold start found a better
+  /// minimum, which is returned (the track continues from it); `status` is
+  /// that solve's.
+  bool lost_track_recovered = false;
   /// A second, distinct minimum has near-equal cost (cold start only).
   bool ambiguous = false;
   Eigen::Vector2d runner_up_gamma = Eigen::Vector2d::Zero();
@@ -241,7 +247,6 @@ inline const char* to_string(EstimateStatus status) {
     case EstimateStatus::kConverged: return "converged";
     case EstimateStatus::kIterationLimit: return "iteration_limit";
     case EstimateStatus::kInvalidInput: return "invalid_input";
-    case EstimateStatus::kLostTrackRecovered: return "lost_track_recovered";
     case EstimateStatus::kSolverFailure: return "solver_failure";
   }
   return "unknown";
@@ -632,7 +637,7 @@ ShapeEstimate ShapeEstimator<N>::track(const Channels& q_meas_T) {
     const bool cold_better = cold.status != EstimateStatus::kSolverFailure &&
                              (!warm.finite || cold.residual_rms_T < result.residual_rms_T * (1.0 - 1e-9));
     if (cold_better) {
-      cold.status = EstimateStatus::kLostTrackRecovered;
+      cold.lost_track_recovered = true;
       result = cold;
     } else if (!warm.finite) {
       return invalid(out, EstimateStatus::kSolverFailure);

@@ -156,8 +156,9 @@ struct FilterEstimate {
   /// channels used and dropped, iterations (IEKF linearisations, all
   /// models). status: kConverged / kIterationLimit for an update,
   /// kInvalidInput when the frame was not used (gated, too few channels),
-  /// kLostTrackRecovered on a re-initialisation; cold_start (and ambiguous,
-  /// runner_up) on a (re)initialisation. noise_T: RMS of the used channels'
+  /// the cold start's on a (re)initialisation, with lost_track_recovered set
+  /// on a re-initialisation; cold_start (and ambiguous, runner_up) on a
+  /// (re)initialisation. noise_T: RMS of the used channels'
   /// sigma, noise scale included.
   ShapeEstimate shape;
   Eigen::Vector2d gamma_rate = Eigen::Vector2d::Zero();  ///< rad/s
@@ -663,7 +664,7 @@ bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) 
   out.shape.dropped_saturated = saturated;
   out.shape.channels_used = used;
   out.shape.cold_start = true;
-  if (!first) out.shape.status = EstimateStatus::kLostTrackRecovered;
+  out.shape.lost_track_recovered = !first;
   out.status = first ? FilterStatus::kInitialised : FilterStatus::kReinitialised;
   out.reinit_cause = cause;
   out.reinitialised = true;

@@ -50,6 +50,8 @@ raw_field_t to_message(const io::RawField& field);
 shape_t to_message(const ShapeEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
 /// The filter's estimate: its posterior, filter_status and gamma_rate.
 shape_t to_message(const FilterEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
+/// ShapeEstimate::usable() of a received message: its solve converged.
+inline bool usable(const shape_t& m) { return m.status == static_cast<std::int8_t>(EstimateStatus::kConverged); }
 /// shape_t.source values.
 inline constexpr std::int8_t kSourcePerFrame = 0, kSourceFilter = 1, kSourceTruth = 2;
 /// The ground-truth shape_t of gamma from the model (covariance, cost and
