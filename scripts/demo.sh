@@ -30,7 +30,7 @@ while [ $# -gt 0 ]; do
     --baud) baud="$2"; shift 2 ;;
     --duration-s) duration_s="$2"; shift 2 ;;
     --host-network) host_network=1; shift ;;
-    -h|--help) sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; exit 0 ;;
     *) echo "demo.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done

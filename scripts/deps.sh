@@ -2,7 +2,16 @@
 # Installs the Debian packages ballchain needs, if any are missing.
 # As root it runs apt-get; otherwise it names what is missing and stops.
 # Usage: scripts/deps.sh            (build + tests + demo)
+#        scripts/deps.sh -h|--help  (this text; installs nothing)
+# Exit status: 0 when nothing is missing (or all was installed), 1 when
+# packages are missing and this is not root, 2 on an unknown option.
 set -euo pipefail
+
+case "${1:-}" in
+  "") ;;
+  -h|--help) awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; exit 0 ;;
+  *) echo "deps.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
+esac
 
 packages=(
   # build and core library

@@ -33,6 +33,7 @@ ballchain_test(test_dipole)
 ballchain_test(test_chain_kinematics)
 ballchain_test(test_field_model)
 ballchain_test(test_setup)
+ballchain_test(test_estimator_options)
 ballchain_test(test_field_csv)
 ballchain_test(test_shape_estimator)
 ballchain_test(test_estimator_no_malloc)
@@ -42,6 +43,10 @@ if(TARGET ballchain_analyze)
   ballchain_test(test_analyze_cli CLI)
   ballchain_test(test_analyze_filter_cli CLI)
 endif()
+
+# The layers include downwards only (cmake/check_layers.cmake).
+add_test(NAME layering COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
+         -P ${PROJECT_SOURCE_DIR}/cmake/check_layers.cmake)
 
 # An outside project finds the installed package and links ballchain::core.
 add_test(NAME install_and_consume

@@ -358,28 +358,8 @@ void validate_setup(const Setup& setup, const std::string& source) {
       }
     }
   }
-  const EstimatorOptions& o = setup.estimator;
-  auto at_least = [&](const char* key, double value, double minimum) {
-    if (!(value >= minimum)) {
-      std::ostringstream s;
-      s << "must be at least " << minimum << ", got " << value;
-      in.fail(std::string("estimator.") + key, s.str());
-    }
-  };
-  at_least("max_iterations", o.max_iterations, 1);
-  at_least("grid_rings", o.grid_rings, 1);
-  at_least("grid_outer_points", o.grid_outer_points, 3);
-  at_least("cold_start_candidates", o.cold_start_candidates, 1);
-  if (o.cold_start_candidates > 16) in.fail("estimator.cold_start_candidates", "must be at most 16");
-  at_least("reweighting_passes", o.reweighting_passes, 0);
-  at_least("gradient_tolerance", o.gradient_tolerance, 0.0);
-  at_least("parameter_tolerance", o.parameter_tolerance, 0.0);
-  at_least("function_tolerance", o.function_tolerance, 0.0);
-  at_least("lost_track_cost_ratio", o.lost_track_cost_ratio, 1.0);
-  at_least("track_noise_floor_T", o.track_noise_floor_T, 0.0);
-  at_least("noise_T", o.noise_T, 0.0);
-  at_least("ambiguity_cost_ratio", o.ambiguity_cost_ratio, 0.0);
-  at_least("ambiguity_tip_distance_m", o.ambiguity_tip_distance_m, 0.0);
+  std::string why;
+  if (!setup.estimator.IsValid(&why)) throw SetupError(source + ": " + why);
   for (std::size_t r = 0; r < setup.region_gains.size(); ++r) {
     const RegionGain& g = setup.region_gains[r];
     const std::string field = "region_gains[" + std::to_string(r) + "]";

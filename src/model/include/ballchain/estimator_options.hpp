@@ -6,6 +6,9 @@
 // Without a region-gain table K = 1 / kDefaultGainScale_T per channel, so
 // residuals are in microtesla and the tolerances below are in those units.
 
+#include <sstream>
+#include <string>
+
 namespace ballchain {
 
 struct EstimatorOptions {
@@ -40,6 +43,42 @@ struct EstimatorOptions {
   /// their tips lie farther apart than ambiguity_tip_distance_m.
   double ambiguity_cost_ratio = 0.1;
   double ambiguity_tip_distance_m = 0.005;
+
+  /// Most cold-start candidates the estimator keeps (fixed-size storage).
+  static constexpr int kMaxColdStartCandidates = 16;
+
+  /// True when every option is in range (a NaN is in no range). Otherwise
+  /// false, and *error (when given) names the first bad one as
+  /// "estimator.KEY: must be ..., got VALUE" (Ceres' Solver::Options::IsValid
+  /// style). The one rule, for the setup loader and the estimator.
+  bool IsValid(std::string* error = nullptr) const {
+    std::string why;
+    auto at_least = [&why](const char* key, double value, double minimum) {
+      if (!why.empty() || value >= minimum) return;
+      std::ostringstream s;
+      s << "estimator." << key << ": must be at least " << minimum << ", got " << value;
+      why = s.str();
+    };
+    at_least("max_iterations", max_iterations, 1);
+    at_least("grid_rings", grid_rings, 1);
+    at_least("grid_outer_points", grid_outer_points, 3);
+    at_least("cold_start_candidates", cold_start_candidates, 1);
+    if (why.empty() && cold_start_candidates > kMaxColdStartCandidates) {
+      why = "estimator.cold_start_candidates: must be at most " + std::to_string(kMaxColdStartCandidates) + ", got " +
+            std::to_string(cold_start_candidates);
+    }
+    at_least("reweighting_passes", reweighting_passes, 0);
+    at_least("gradient_tolerance", gradient_tolerance, 0.0);
+    at_least("parameter_tolerance", parameter_tolerance, 0.0);
+    at_least("function_tolerance", function_tolerance, 0.0);
+    at_least("lost_track_cost_ratio", lost_track_cost_ratio, 1.0);
+    at_least("track_noise_floor_T", track_noise_floor_T, 0.0);
+    at_least("noise_T", noise_T, 0.0);
+    at_least("ambiguity_cost_ratio", ambiguity_cost_ratio, 0.0);
+    at_least("ambiguity_tip_distance_m", ambiguity_tip_distance_m, 0.0);
+    if (error != nullptr) *error = why;
+    return why.empty();
+  }
 };
 
 }  // namespace ballchain

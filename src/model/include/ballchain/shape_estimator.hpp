@@ -137,7 +137,7 @@ class ShapeEstimator {
   int grid_size() const { return static_cast<int>(grid_q_T_.cols()); }
 
  private:
-  static constexpr int kMaxCandidates = 16;
+  static constexpr int kMaxCandidates = EstimatorOptions::kMaxColdStartCandidates;
 
   // Residuals of TinySolver, f = K (q(gamma) - q_meas). Interior: the
   // parameters are gamma itself. Boundary (|gamma| = pi, the chain bent
@@ -300,14 +300,8 @@ ShapeEstimator<N>::ShapeEstimator(const RigModel& rig, const EstimatorOptions& o
     throw std::invalid_argument("ShapeEstimator<" + std::to_string(N) + ">: the rig has " +
                                 std::to_string(num_channels_) + " channels");
   }
-  if (options_.cold_start_candidates < 1 || options_.cold_start_candidates > kMaxCandidates) {
-    throw std::invalid_argument("estimator.cold_start_candidates must be in 1.." + std::to_string(kMaxCandidates));
-  }
-  if (options_.grid_rings < 1 || options_.grid_outer_points < 3 || options_.max_iterations < 1 ||
-      options_.reweighting_passes < 0) {
-    throw std::invalid_argument("estimator options out of range (grid_rings >= 1, grid_outer_points >= 3, "
-                                "max_iterations >= 1, reweighting_passes >= 0)");
-  }
+  std::string why;
+  if (!options_.IsValid(&why)) throw std::invalid_argument(why);
   const int n = num_channels_;
   offset_T_.resize(n);
   range_T_.resize(n);
