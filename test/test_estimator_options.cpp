@@ -48,7 +48,7 @@ TEST(EstimatorOptions, NamesTheFirstBadOption) {
 }
 
 TEST(EstimatorOptions, LoaderAndEstimatorApplyTheSameRule) {
-  Setup setup = load_setup(kConfigI);
+  ballchain::Setup setup = load_setup(kConfigI);
   setup.estimator.grid_rings = 0;
   std::string why;
   ASSERT_FALSE(setup.estimator.IsValid(&why));
