@@ -55,9 +55,10 @@ def main():
             return ("seq %8d  sensors %d  status %s  conversions ended (%s) us before the frame closed"
                     % (msg.seq, msg.num_sensors, list(msg.sensor_status), before_close))
         if args.channel.endswith("STATUS"):
-            return ("connected %d  frames_ok %d  bad %d  dropped %d  samples_saturated %d  %.0f frames/s  "
-                    "latency p50 %.0f us max %.0f us"
-                    % (msg.device_connected, msg.frames_ok, msg.frames_bad_crc, msg.frames_dropped,
+            return ("connected %d  frames_ok %d  rejected %d (bad CRC %d)  malformed %d  dropped %d  "
+                    "samples_saturated %d  %.0f frames/s  latency p50 %.0f us max %.0f us"
+                    % (msg.device_connected, msg.frames_ok, msg.frames_rejected, msg.frames_bad_crc,
+                       msg.frames_malformed, msg.frames_dropped,
                        msg.samples_saturated, msg.frame_rate_hz, msg.latency_p50_us, msg.latency_max_us))
         return ("seq %8d  phi %7.1f deg  psi %6.1f deg  tip (%6.1f, %6.1f, %6.1f) mm  status %d  latency %4d us"
                 % (msg.seq, math.degrees(msg.phi_rad), math.degrees(msg.psi_rad),

@@ -3,17 +3,20 @@
 // (docs/design.md section 6, docs/host.md).
 //
 // Exit codes: 0 clean stop (SIGINT/SIGTERM, end of a replay); 1 runtime
-// failure (device cannot be opened, LCM cannot start); 2 bad usage or setup.
+// failure (device cannot be opened, LCM cannot start, a replay with nothing
+// on its channel); 2 bad usage or setup.
 #include <CLI/CLI.hpp>
 #include <lcm/lcm-cpp.hpp>
 
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <optional>
 #include <string>
 
+#include "app_support.hpp"
 #include "ballchain/lcm/convert.hpp"
-#include "ballchain/lcm/server.hpp"
+#include "ballchain/server/server.hpp"
 #include "ballchain/setup.hpp"
 
 namespace {
@@ -28,7 +31,7 @@ void on_signal(int) { g_stop.store(true); }
 int main(int argc, char** argv) {
   CLI::App app{"ballchain_server: sensor board -> shape estimates on LCM"};
   std::string setup_path, lcm_url;
-  ballchain::lcm::ServerOptions options;
+  ballchain::server::ServerOptions options;
   app.add_option("--setup", setup_path, "setup file (YAML), e.g. calib/paper_config_I.yaml")->required();
   auto* device = app.add_option("--device", options.device, "serial device, e.g. /dev/ttyACM0 or a pty");
   app.add_option("--baud", options.baud, "baud rate (the firmware uses 1000000)")->capture_default_str();
@@ -47,8 +50,18 @@ int main(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::Range(0.01, 3600.0));
   auto* replay = app.add_option("--replay", options.replay_log,
-                                "re-estimate PREFIX RAW from this lcm-logger file instead of reading a device");
+                                "re-estimate the raw_field_t of this lcm-logger file (channel --replay-channel) "
+                                "instead of reading a device");
+  app.add_option("--replay-channel", options.replay_channel,
+                 "the channel of the log to replay, whatever --channel-prefix (the output) is")
+      ->capture_default_str()
+      ->needs(replay);
+  auto* lcm_input = app.add_option("--lcm-input", options.lcm_input,
+                                   "take raw_field_t from this LCM channel instead of a device (e.g. from "
+                                   "lcm-logplayer); RAW is not republished");
   device->excludes(replay);
+  lcm_input->excludes(device);
+  lcm_input->excludes(replay);
   app.add_option("--replay-speed", options.replay_speed, "replay pace: 1 as recorded, 0 as fast as possible")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 1e6));
@@ -56,31 +69,35 @@ int main(int argc, char** argv) {
                  "skip queued frames older than this when the estimator falls behind")
       ->capture_default_str()
       ->check(CLI::Range(0, 10000000));
-  try {
-    app.parse(argc, argv);
-    if (options.device.empty() && options.replay_log.empty()) {
-      throw CLI::RequiredError("--device (or --replay)");
-    }
-  } catch (const CLI::ParseError& e) {
-    if (e.get_exit_code() == 0) return app.exit(e);
-    std::fprintf(stderr, "ballchain_server: %s (see --help)\n", e.what());
-    return 2;
+  if (const int code = ballchain::app::parse_command_line(app, argc, argv, "ballchain_server");
+      code != ballchain::app::kContinue) {
+    return code;
   }
-  options.estimator =
-      estimator == "frame" ? ballchain::lcm::EstimatorKind::kPerFrame : ballchain::lcm::EstimatorKind::kFilter;
+  if (options.device.empty() && options.replay_log.empty() && options.lcm_input.empty()) {
+    return ballchain::app::usage_error("ballchain_server",
+                                       CLI::RequiredError("--device (or --replay, or --lcm-input)").what());
+  }
+  options.estimator = estimator == "frame" ? ballchain::server::EstimatorKind::kPerFrame
+                                           : ballchain::server::EstimatorKind::kFilter;
   if (!ballchain::lcm::Channels::prefix_fits(options.channel_prefix)) {
     std::fprintf(stderr, "ballchain_server: --channel-prefix: at most %zu characters (LCM channel names are <= 63)\n",
                  ballchain::lcm::Channels::kMaxPrefixLength);
     return 2;
   }
-
-  ballchain::Setup setup;
-  try {
-    setup = ballchain::load_setup(setup_path);
-  } catch (const ballchain::SetupError& e) {
-    std::fprintf(stderr, "ballchain_server: %s\n", e.what());
-    return 2;
+  if (!options.lcm_input.empty()) {  // reading what it publishes would feed its own output back
+    const ballchain::lcm::Channels out(options.channel_prefix);
+    for (const std::string* c : {&out.shape, &out.shape_frame, &out.status}) {
+      if (options.lcm_input == *c) {
+        std::fprintf(stderr, "ballchain_server: --lcm-input %s is one of the server's own output channels "
+                             "(change --channel-prefix)\n", c->c_str());
+        return 2;
+      }
+    }
   }
+
+  const std::optional<ballchain::Setup> loaded = ballchain::app::load_setup("ballchain_server", setup_path);
+  if (!loaded) return ballchain::app::kExitUsage;
+  const ballchain::Setup& setup = *loaded;
 
   ::lcm::LCM lcm(lcm_url);
   if (!lcm.good()) {
@@ -95,7 +112,7 @@ int main(int argc, char** argv) {
   std::signal(SIGPIPE, SIG_IGN);
 
   try {
-    ballchain::lcm::Server server(setup, options, lcm);
+    ballchain::server::Server server(setup, options, lcm);
     const int code = server.run(g_stop);
     if (code == 0) std::fprintf(stderr, "ballchain_server: stopped: %s\n", server.summary_line().c_str());
     return code;

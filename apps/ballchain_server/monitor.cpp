@@ -15,8 +15,11 @@
 #include <cstring>
 #include <cstdio>
 #include <map>
+#include <optional>
 #include <string>
 
+#include "ballchain/constants.hpp"
+#include "app_support.hpp"
 #include "ballchain/lcm/convert.hpp"
 #include "ballchain/setup.hpp"
 
@@ -24,7 +27,7 @@ namespace {
 
 std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop.store(true); }
-constexpr double kDeg = 180.0 / 3.14159265358979323846;
+using ballchain::kDegPerRad;
 
 // Tip error against the truth of the same frame, over the run.
 struct ErrorStats {
@@ -102,20 +105,13 @@ int main(int argc, char** argv) {
   app.add_option("--channel-prefix", prefix, "channel prefix")->capture_default_str();
   app.add_option("--rate-hz", rate_hz, "lines per second")->capture_default_str()->check(CLI::Range(0.1, 100.0));
   app.add_option("--duration-s", duration_s, "stop after this many seconds (0: until Ctrl-C)");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    if (e.get_exit_code() == 0) return app.exit(e);
-    std::fprintf(stderr, "ballchain_monitor: %s (see --help)\n", e.what());
-    return 2;
+  if (const int code = ballchain::app::parse_command_line(app, argc, argv, "ballchain_monitor");
+      code != ballchain::app::kContinue) {
+    return code;
   }
-  double length_m = 0;
-  try {
-    length_m = ballchain::load_setup(setup_path).chain.length_m();
-  } catch (const ballchain::SetupError& e) {
-    std::fprintf(stderr, "ballchain_monitor: %s\n", e.what());
-    return 2;
-  }
+  const std::optional<ballchain::Setup> setup = ballchain::app::load_setup("ballchain_monitor", setup_path);
+  if (!setup) return ballchain::app::kExitUsage;
+  const double length_m = setup->chain.length_m();
   ::lcm::LCM lcm(lcm_url);
   if (!lcm.good()) {
     std::fprintf(stderr, "ballchain_monitor: cannot start LCM (see docs/host.md)\n");
@@ -157,16 +153,16 @@ int main(int argc, char** argv) {
     char phi[32], psi[32], err[48];
     if (it != v.truth.end()) {
       const double e = View::error_m(s, it->second);
-      std::snprintf(phi, sizeof phi, "%7.1f %7.1f", s.phi_rad * kDeg, it->second.phi_rad * kDeg);
-      std::snprintf(psi, sizeof psi, "%7.1f %7.1f", s.psi_rad * kDeg, it->second.psi_rad * kDeg);
+      std::snprintf(phi, sizeof phi, "%7.1f %7.1f", s.phi_rad * kDegPerRad, it->second.phi_rad * kDegPerRad);
+      std::snprintf(psi, sizeof psi, "%7.1f %7.1f", s.psi_rad * kDegPerRad, it->second.psi_rad * kDegPerRad);
       std::snprintf(err, sizeof err, "%6.2f (%5.2f%%)", 1e3 * e, 100 * e / length_m);
       if (v.frame_err.last_err_m >= 0) {
         const std::size_t n = std::strlen(err);
         std::snprintf(err + n, sizeof err - n, " frame %.2f", 1e3 * v.frame_err.last_err_m);
       }
     } else {
-      std::snprintf(phi, sizeof phi, "%7.1f     n/a", s.phi_rad * kDeg);
-      std::snprintf(psi, sizeof psi, "%7.1f     n/a", s.psi_rad * kDeg);
+      std::snprintf(phi, sizeof phi, "%7.1f     n/a", s.phi_rad * kDegPerRad);
+      std::snprintf(psi, sizeof psi, "%7.1f     n/a", s.psi_rad * kDegPerRad);
       std::snprintf(err, sizeof err, "%16s", "no truth");
     }
     char saturated[48] = "";

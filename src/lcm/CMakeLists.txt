@@ -1,8 +1,8 @@
 # ballchain::lcm: the LCM side of the host. Message types generated from
 # lcmtypes/ballchain/*.lcm into the build tree (C++ headers; Python modules
 # for scripts; a jar of Java classes for lcm-spy when javac exists), the
-# adapters between ballchain types and messages, and the daemon's engine
-# (ballchain::lcm::Server) that apps/ballchain_server wraps.
+# adapters between ballchain types and messages (convert.cpp). The daemon's
+# engine is ballchain::server (src/server), above this layer.
 #
 # Debian's LCM 1.3.1 ships no CMake config: pkg-config `lcm` (needs glib's
 # .pc from libglib2.0-dev) and lcm-gen through add_custom_command.
@@ -70,12 +70,28 @@ else()
   set(BALLCHAIN_LCM_TYPES_JAR "" CACHE INTERNAL "Jar of the Java LCM types")
 endif()
 
-add_library(ballchain_lcm STATIC convert.cpp server.cpp)
+add_library(ballchain_lcm STATIC convert.cpp)
 add_library(ballchain::lcm ALIAS ballchain_lcm)
 add_dependencies(ballchain_lcm ballchain_lcmtypes_gen)
 target_include_directories(ballchain_lcm PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<BUILD_INTERFACE:${gen_dir}/cpp>)
+  $<BUILD_INTERFACE:${gen_dir}/cpp>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 find_package(Threads REQUIRED)
 target_link_libraries(ballchain_lcm PUBLIC ballchain::core ballchain::io PkgConfig::BALLCHAIN_LCM Threads::Threads)
 target_compile_options(ballchain_lcm PRIVATE ${BALLCHAIN_WARNINGS})
+
+# Installed: the library, its headers and the generated C++ message headers
+# (include/ballchain/*_t.hpp), the .lcm files, the Python messages
+# (share/ballchain/python, for PYTHONPATH) and the jar for lcm-spy.
+set_target_properties(ballchain_lcm PROPERTIES EXPORT_NAME lcm)
+install(TARGETS ballchain_lcm EXPORT ballchainTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES ${cpp_headers} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ballchain)
+install(FILES ${lcm_files} DESTINATION ${CMAKE_INSTALL_DATADIR}/ballchain/lcmtypes)
+install(FILES ${py_files} DESTINATION ${CMAKE_INSTALL_DATADIR}/ballchain/python/ballchain)
+if(BALLCHAIN_LCM_TYPES_JAR)
+  install(FILES ${BALLCHAIN_LCM_TYPES_JAR} DESTINATION ${CMAKE_INSTALL_DATADIR}/ballchain/java)
+endif()
+ballchain_pkg_config(lcm DESCRIPTION "LCM messages and adapters" REQUIRES ballchain-io ballchain-core lcm
+                     LIBS "-L\${libdir} -lballchain_lcm -pthread")

@@ -3,6 +3,16 @@
 # namespace (netns_run.sh), so they need no multicast route on the machine
 # and never send a packet off it; each test also has its own port and
 # channel prefix. The LCM adapters are tested in process over memq://.
+# The server engine's units (src/server), each on its own, in process.
+if(TARGET ballchain_server_engine)
+  foreach(unit test_frame_ring test_sensor_map test_latency_stats test_rate_limited_log)
+    add_executable(${unit} ${unit}.cpp)
+    target_link_libraries(${unit} PRIVATE ballchain::server GTest::gtest_main)
+    target_compile_options(${unit} PRIVATE ${BALLCHAIN_WARNINGS})
+    gtest_discover_tests(${unit} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "server")
+  endforeach()
+endif()
+
 if(NOT TARGET ballchain_server OR NOT TARGET ballchain_sim)
   return()
 endif()
@@ -19,6 +29,11 @@ target_compile_definitions(test_server_e2e PRIVATE
   BALLCHAIN_SERVER_EXE="$<TARGET_FILE:ballchain_server>"
   BALLCHAIN_SIM_EXE="$<TARGET_FILE:ballchain_sim>"
   BALLCHAIN_CALIB_DIR="${PROJECT_SOURCE_DIR}/calib")
+# The recipes of docs/host.md use LCM's own tools when they are installed.
+find_program(BALLCHAIN_LCM_LOGGER lcm-logger)
+find_program(BALLCHAIN_LCM_LOGPLAYER lcm-logplayer)
+target_compile_definitions(test_server_e2e PRIVATE
+  BALLCHAIN_LCM_LOGGER="${BALLCHAIN_LCM_LOGGER}" BALLCHAIN_LCM_LOGPLAYER="${BALLCHAIN_LCM_LOGPLAYER}")
 add_dependencies(test_server_e2e ballchain_server ballchain_sim)
 set_target_properties(test_server_e2e PROPERTIES CROSSCOMPILING_EMULATOR ${CMAKE_CURRENT_SOURCE_DIR}/netns_run.sh)
 # Real processes at real rates: run alone, so the rest of the suite does not

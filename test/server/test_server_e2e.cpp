@@ -13,6 +13,7 @@
 #include <lcm/lcm-cpp.hpp>
 #include <random>
 #include <string>
+#include <thread>
 
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
@@ -57,6 +58,12 @@ class ServerE2E : public ::testing::Test {
     std::vector<std::string> argv = {BALLCHAIN_SERVER_EXE, "--setup", setup_path_, "--device", device_,
                                      "--lcm-url", url_, "--channel-prefix", prefix_};
     argv.insert(argv.end(), extra.begin(), extra.end());
+    return std::make_unique<Process>(argv, dir_ + "/server.err");
+  }
+  std::unique_ptr<Process> start_server_with(std::vector<std::string> args) {
+    std::vector<std::string> argv = {BALLCHAIN_SERVER_EXE, "--setup", setup_path_, "--lcm-url", url_,
+                                     "--channel-prefix", prefix_};
+    argv.insert(argv.end(), args.begin(), args.end());
     return std::make_unique<Process>(argv, dir_ + "/server.err");
   }
   std::string server_stderr() const { return ballchain::test::read_file(dir_ + "/server.err"); }
@@ -167,7 +174,9 @@ TEST_F(ServerE2E, EstimatesAtLeast95PercentOfFramesAt500HzWithTipErrorsAsTheNois
   const ballchain::status_t& st = c.status.back();
   EXPECT_TRUE(st.device_connected);
   EXPECT_EQ(st.device, device_);
+  EXPECT_EQ(st.frames_rejected, 0);
   EXPECT_EQ(st.frames_bad_crc, 0);
+  EXPECT_EQ(st.frames_malformed, 0);
   EXPECT_EQ(st.frames_dropped, 0);
   EXPECT_EQ(st.bytes_discarded, 0);
   EXPECT_NEAR(static_cast<double>(st.frames_ok), static_cast<double>(c.raw_seq.size()), 2.0);
@@ -442,6 +451,11 @@ TEST_F(ServerE2E, GarbageAndBadCrcFramesAreCountedAndEstimatesContinue) {
   EXPECT_GT(st.frames_bad_crc, 0.03 * frames) << st.frames_bad_crc << " of " << frames;
   EXPECT_GE(st.frames_dropped, st.frames_bad_crc - 2);
   EXPECT_GT(st.bytes_discarded, st.frames_bad_crc * 60);  // broken frames plus the garbage
+  // The bad CRCs are rejected frames; the garbage (random bytes) may add
+  // frames with an impossible header, but a good CRC by chance (1 in 65536)
+  // that then does not parse is not expected.
+  EXPECT_GE(st.frames_rejected, st.frames_bad_crc);
+  EXPECT_EQ(st.frames_malformed, 0);
   EXPECT_GT(st.frames_ok, 0.9 * frames);
   // Estimates for the good frames, to the end.
   EXPECT_GE(static_cast<double>(c.shapes.size()), 0.9 * st.frames_ok);
@@ -467,57 +481,60 @@ TEST_F(ServerE2E, BadUsageAndBadSetupExitWith2) {
   EXPECT_NE(ballchain::test::read_file(dir_ + "/b.err").find("none.yaml"), std::string::npos);
 }
 
-TEST_F(ServerE2E, ReplaysAnLcmLogOfRawFieldsThroughTheEstimator) {
-  // A log of raw_field_t as lcm-logger writes it, from the model plus noise.
+/// A log of 300 raw_field_t on `channel` as lcm-logger writes it, from the
+/// model plus 1 uT noise; returns the true tips by seq. Every 10th frame
+/// (seq % 10 == 5) has sensor 0 saturated.
+std::vector<Eigen::Vector3d> write_raw_log(const std::string& log_path, const std::string& channel) {
   const ballchain::Setup setup = ballchain::load_setup(kSetup);
   const ballchain::FieldModel model(rig_model(setup));
-  const std::string log_path = dir_ + "/raw.lcmlog";
   std::vector<Eigen::Vector3d> tips;
-  {
-    ::lcm::LogFile log(log_path, "w");
-    ASSERT_TRUE(log.good());
-    std::mt19937 rng(5);
-    std::normal_distribution<double> noise(0, 1e-6);
-    for (int i = 0; i < 300; ++i) {
-      const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.01 * i, 0.5 + 0.003 * i);
-      const Eigen::VectorXd q = model.field_T(gamma);
-      tips.push_back(model.tip_m(gamma));
-      ballchain::raw_field_t raw;
-      raw.utime = 1000000 + 2000 * i;
-      raw.board_utime = 2000 * i;
-      raw.seq = i;
-      raw.num_sensors = 4;
-      raw.field_T.assign(4, std::vector<double>(3));
-      raw.sensor_status.assign(4, 0);
-      // Conversions end 400, 300, 200, 100 us before the frame closes; the
-      // host received it 0 us (frame 0) or up to 700 us later.
-      raw.utime += (i * 37) % 700;
-      raw.sample_utime = {raw.board_utime - 400, raw.board_utime - 300, raw.board_utime - 200, raw.board_utime - 100};
-      for (int k = 0; k < 12; ++k) raw.field_T[k / 3][k % 3] = q[k] + noise(rng);
-      if (i % 10 == 5) {  // sensor 0 saturated: dropped from the estimate and from the mean time
-        raw.sensor_status[0] = 6;
-        for (int a = 0; a < 3; ++a) raw.field_T[0][a] = std::numeric_limits<double>::quiet_NaN();
-      }
-      std::vector<std::uint8_t> buf(raw.getEncodedSize());
-      raw.encode(buf.data(), 0, static_cast<int>(buf.size()));
-      ::lcm::LogEvent ev;
-      ev.eventnum = i;
-      ev.timestamp = raw.utime;
-      ev.channel = prefix_ + "RAW";
-      ev.datalen = static_cast<std::int32_t>(buf.size());
-      ev.data = buf.data();
-      ASSERT_EQ(log.writeEvent(&ev), 0);
+  ::lcm::LogFile log(log_path, "w");
+  EXPECT_TRUE(log.good());
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0, 1e-6);
+  for (int i = 0; i < 300; ++i) {
+    const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.01 * i, 0.5 + 0.003 * i);
+    const Eigen::VectorXd q = model.field_T(gamma);
+    tips.push_back(model.tip_m(gamma));
+    ballchain::raw_field_t raw;
+    raw.utime = 1000000 + 2000 * i;
+    raw.board_utime = 2000 * i;
+    raw.seq = i;
+    raw.num_sensors = 4;
+    raw.field_T.assign(4, std::vector<double>(3));
+    raw.sensor_status.assign(4, 0);
+    // Conversions end 400, 300, 200, 100 us before the frame closes; the
+    // host received it 0 us (frame 0) or up to 700 us later.
+    raw.utime += (i * 37) % 700;
+    raw.sample_utime = {raw.board_utime - 400, raw.board_utime - 300, raw.board_utime - 200, raw.board_utime - 100};
+    for (int k = 0; k < 12; ++k) raw.field_T[k / 3][k % 3] = q[k] + noise(rng);
+    if (i % 10 == 5) {  // sensor 0 saturated: dropped from the estimate and from the mean time
+      raw.sensor_status[0] = 6;
+      for (int a = 0; a < 3; ++a) raw.field_T[0][a] = std::numeric_limits<double>::quiet_NaN();
     }
+    std::vector<std::uint8_t> buf(raw.getEncodedSize());
+    raw.encode(buf.data(), 0, static_cast<int>(buf.size()));
+    ::lcm::LogEvent ev;
+    ev.eventnum = i;
+    ev.timestamp = raw.utime;
+    ev.channel = channel;
+    ev.datalen = static_cast<std::int32_t>(buf.size());
+    ev.data = buf.data();
+    EXPECT_EQ(log.writeEvent(&ev), 0);
   }
-  ::lcm::LCM lcm(url_);
-  ASSERT_TRUE(lcm.good());
-  Collector c(lcm, prefix_);
-  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", log_path, "--lcm-url", url_,
-                  "--channel-prefix", prefix_}, dir_ + "/server.err");
+  return tips;
+}
+
+/// Handles LCM until `c` holds `shapes` estimates (or 10 s went by).
+void receive(::lcm::LCM& lcm, const Collector& c, std::size_t shapes) {
   const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-  while (c.shapes.size() < 300 && std::chrono::steady_clock::now() < end) lcm.handleTimeout(20);
-  EXPECT_EQ(server.wait(5000), 0) << server_stderr();
-  ASSERT_EQ(c.shapes.size(), 300u) << server_stderr();
+  while (c.shapes.size() < shapes && std::chrono::steady_clock::now() < end) lcm.handleTimeout(20);
+  ballchain::test::spin(lcm, 0.1);  // and whatever else is on the way
+}
+
+/// The estimates of write_raw_log()'s frames: on the model, at the recorded
+/// measurement times.
+void expect_estimates_of_the_log(const Collector& c, const std::vector<Eigen::Vector3d>& tips) {
   double max_err = 0, sum2 = 0;
   for (const auto& s : c.shapes) {
     const Eigen::Vector3d tip(s.msg.tip_m[0], s.msg.tip_m[1], s.msg.tip_m[2]);
@@ -530,12 +547,156 @@ TEST_F(ServerE2E, ReplaysAnLcmLogOfRawFieldsThroughTheEstimator) {
   }
   // 1 uT noise: sub-millimetre on average (the 500 Hz test checks the
   // errors against the covariance).
-  EXPECT_LT(std::sqrt(sum2 / 300), 0.5e-3);
+  EXPECT_LT(std::sqrt(sum2 / c.shapes.size()), 0.5e-3);
   EXPECT_LT(max_err, 2.5e-3);
-  EXPECT_NE(server_stderr().find("replayed 300 frames"), std::string::npos);
+}
+
+// docs/host.md, "Record and re-estimate": the log holds BALLCHAIN_RAW, the
+// replay publishes under another prefix (which must not rename the input).
+TEST_F(ServerE2E, ReplaysAnLcmLogOfRawFieldsThroughTheEstimator) {
+  const std::string log_path = dir_ + "/raw.lcmlog";
+  const std::vector<Eigen::Vector3d> tips = write_raw_log(log_path, "BALLCHAIN_RAW");
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", log_path, "--lcm-url", url_,
+                  "--channel-prefix", prefix_}, dir_ + "/server.err");
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (c.shapes.size() < 300 && std::chrono::steady_clock::now() < end) lcm.handleTimeout(20);
+  EXPECT_EQ(server.wait(5000), 0) << server_stderr();
+  ASSERT_EQ(c.shapes.size(), 300u) << server_stderr();
+  expect_estimates_of_the_log(c, tips);
+  EXPECT_NE(server_stderr().find("replayed 300 frames from " + log_path + " (BALLCHAIN_RAW)"), std::string::npos)
+      << server_stderr();
   ballchain::test::spin(lcm, 0.2);  // the final STATUS
   ASSERT_FALSE(c.status.empty());
   EXPECT_EQ(c.status.back().samples_saturated, 30);
+  EXPECT_EQ(c.status.back().device, log_path);
+}
+
+TEST_F(ServerE2E, ReplayChannelChoosesTheLogsChannel) {
+  const std::string log_path = dir_ + "/raw.lcmlog";
+  write_raw_log(log_path, "RIG2_RAW");
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", log_path, "--replay-channel", "RIG2_RAW",
+                  "--lcm-url", url_, "--channel-prefix", prefix_}, dir_ + "/server.err");
+  receive(lcm, c, 300);  // as they come, or the socket's buffer overflows
+  EXPECT_EQ(server.wait(10000), 0) << server_stderr();
+  EXPECT_EQ(c.shapes.size(), 300u) << server_stderr();
+  EXPECT_NE(server_stderr().find("replayed 300 frames"), std::string::npos) << server_stderr();
+}
+
+// A replay that matched nothing used to say "replayed 0 frames" and exit 0.
+TEST_F(ServerE2E, AReplayThatMatchesNothingIsExitCode1NamingTheLogsChannels) {
+  const std::string log_path = dir_ + "/raw.lcmlog";
+  write_raw_log(log_path, "RE_RAW");
+  {
+    ::lcm::LogFile log(log_path, "a");
+    ASSERT_TRUE(log.good());
+    std::uint8_t byte = 0;
+    ::lcm::LogEvent ev;
+    ev.eventnum = 300;
+    ev.timestamp = 2000000;
+    ev.channel = "BALLCHAIN_STATUS";
+    ev.datalen = 1;
+    ev.data = &byte;
+    ASSERT_EQ(log.writeEvent(&ev), 0);
+  }
+  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", log_path, "--replay-speed", "0",
+                  "--lcm-url", url_, "--channel-prefix", prefix_}, dir_ + "/server.err");
+  EXPECT_EQ(server.wait(10000), 1);
+  const std::string err = server_stderr();
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  EXPECT_NE(err.find(log_path + ": no raw_field_t to replay on BALLCHAIN_RAW; the log has BALLCHAIN_STATUS, RE_RAW "
+                     "(choose one with --replay-channel)"),
+            std::string::npos) << err;
+}
+
+// docs/host.md, the recording itself: lcm-logger records a live server's
+// BALLCHAIN_RAW; the replay under another prefix re-estimates every frame.
+TEST_F(ServerE2E, ARecordingOfALiveServerByLcmLoggerReplaysUnderAnotherPrefix) {
+  if (std::string(BALLCHAIN_LCM_LOGGER).empty()) GTEST_SKIP() << "lcm-logger is not installed";
+  const std::string log_path = dir_ + "/run1.lcmlog";
+  auto sim = start_sim({"--rate-hz", "200", "--trajectory", "sweep", "--noise-uT", "1"});
+  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--device", device_, "--lcm-url", url_},
+                 dir_ + "/live.err");
+  Process logger({BALLCHAIN_LCM_LOGGER, "-c", "BALLCHAIN_RAW", "--lcm-url=" + url_, "-q", log_path},
+                 dir_ + "/logger.err");
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  logger.signal(SIGINT);
+  EXPECT_EQ(logger.wait(5000), 0) << ballchain::test::read_file(dir_ + "/logger.err");
+  server.signal(SIGINT);
+  EXPECT_EQ(server.wait(5000), 0) << ballchain::test::read_file(dir_ + "/live.err");
+  sim->signal(SIGTERM);
+  sim->wait(5000);
+  int recorded = 0;
+  {
+    ::lcm::LogFile log(log_path, "r");
+    ASSERT_TRUE(log.good());
+    for (const ::lcm::LogEvent* ev = log.readNextEvent(); ev != nullptr; ev = log.readNextEvent()) {
+      EXPECT_EQ(ev->channel, "BALLCHAIN_RAW");
+      ++recorded;
+    }
+  }
+  ASSERT_GT(recorded, 150);
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  const std::string re_prefix = "RE" + prefix_;
+  Collector c(lcm, re_prefix), live(lcm, "BALLCHAIN_");
+  Process replay({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", log_path, "--replay-speed", "2",
+                  "--lcm-url", url_, "--channel-prefix", re_prefix}, dir_ + "/server.err");
+  receive(lcm, c, recorded);
+  EXPECT_EQ(replay.wait(10000), 0) << server_stderr();
+  EXPECT_EQ(c.shapes.size(), static_cast<std::size_t>(recorded)) << server_stderr();
+  EXPECT_TRUE(live.shapes.empty());  // the replay publishes only under its prefix
+  EXPECT_NE(server_stderr().find("replayed " + std::to_string(recorded) + " frames"), std::string::npos)
+      << server_stderr();
+  int converged = 0;
+  for (const auto& s : c.shapes) converged += ballchain::lcm::usable(s.msg);
+  EXPECT_GE(converged, recorded - 2);
+}
+
+// docs/host.md, "Feed it from LCM": lcm-logplayer plays a log on LCM, the
+// server takes raw_field_t from that channel instead of a device.
+TEST_F(ServerE2E, LcmInputTakesRawFieldsFromLcmLogplayer) {
+  if (std::string(BALLCHAIN_LCM_LOGPLAYER).empty()) GTEST_SKIP() << "lcm-logplayer is not installed";
+  const std::string log_path = dir_ + "/run1.lcmlog";
+  const std::vector<Eigen::Vector3d> tips = write_raw_log(log_path, "BALLCHAIN_RAW");
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  auto server = start_server_with({"--lcm-input", "BALLCHAIN_RAW", "--status-period-s", "0.2"});
+  ballchain::test::spin(lcm, 0.5);  // subscribed
+  Process player({BALLCHAIN_LCM_LOGPLAYER, "--lcm-url=" + url_, log_path}, dir_ + "/player.err");
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (c.shapes.size() < 300 && std::chrono::steady_clock::now() < end) lcm.handleTimeout(20);
+  EXPECT_EQ(player.wait(5000), 0) << ballchain::test::read_file(dir_ + "/player.err");
+  ballchain::test::spin(lcm, 0.3);
+  server->signal(SIGINT);
+  EXPECT_EQ(server->wait(5000), 0) << server_stderr();
+  ASSERT_EQ(c.shapes.size(), 300u) << server_stderr();
+  expect_estimates_of_the_log(c, tips);
+  EXPECT_TRUE(c.raw_seq.empty()) << "LCM input is not republished on RAW";
+  ASSERT_FALSE(c.status.empty());
+  EXPECT_EQ(c.status.back().device, "lcm:BALLCHAIN_RAW");
+  EXPECT_EQ(c.status.back().frames_ok, 300);
+  EXPECT_EQ(c.status.back().samples_saturated, 30);
+  const std::string err = server_stderr();
+  EXPECT_NE(err.find("reading raw_field_t from LCM channel BALLCHAIN_RAW"), std::string::npos) << err;
+  EXPECT_NE(err.find("stopped: frames_ok 300"), std::string::npos) << err;
+}
+
+TEST_F(ServerE2E, LcmInputOnTheServersOwnOutputIsBadUsage) {
+  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--lcm-input", "X_SHAPE", "--channel-prefix", "X_"},
+                 dir_ + "/server.err");
+  EXPECT_EQ(server.wait(5000), 2);
+  EXPECT_NE(server_stderr().find("--lcm-input X_SHAPE is one of the server's own output channels"),
+            std::string::npos) << server_stderr();
+  Process both({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--lcm-input", "BALLCHAIN_RAW", "--device", "/dev/null"},
+               dir_ + "/b.err");
+  EXPECT_EQ(both.wait(5000), 2);
 }
 
 }  // namespace

@@ -1,17 +1,16 @@
-// Server: reader thread (serial -> frames) and worker thread (estimate,
-// publish). See server.hpp for the contract.
-#include "ballchain/lcm/server.hpp"
+// Server: reader thread (serial or LCM -> frames) and worker thread
+// (estimate, publish). See server.hpp for the contract.
+#include "ballchain/server/server.hpp"
 
 #include <algorithm>
-#include <array>
 #include <chrono>
 #include <cinttypes>
-#include <condition_variable>
 #include <cstdio>
 #include <cstring>
-#include <map>
+#include <limits>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <thread>
 #include <vector>
 
@@ -19,49 +18,23 @@
 #include "ballchain/io/frame_stream.hpp"
 #include "ballchain/io/serial_port.hpp"
 #include "ballchain/lcm/convert.hpp"
+#include "ballchain/server/frame_ring.hpp"
+#include "ballchain/server/latency_stats.hpp"
+#include "ballchain/server/sensor_map.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
 
-namespace ballchain::lcm {
+namespace ballchain::server {
+// The message adapters (Impl has a member named lcm, so name them here).
+using lcm::Channels;
+using lcm::kSourceFilter;
+using lcm::steady_ns;
+using lcm::to_message;
+using lcm::usable;
+using lcm::wall_utime;
+
 namespace {
 
-constexpr std::size_t kRingSize = 256;
-constexpr int kHistogramBins = 100001;  // 1 us bins, the last one collects >= 100 ms
-
-/// One line on stderr per kind of problem, at most once per interval; the
-/// next line says how many were suppressed in between.
-class RateLimitedLog {
- public:
-  void print(const std::string& key, const std::string& message, double interval_s = 5.0) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    Entry& e = entries_[key];
-    const std::int64_t now = steady_ns();
-    if (e.printed && now - e.last_ns < static_cast<std::int64_t>(interval_s * 1e9)) {
-      ++e.suppressed;
-      return;
-    }
-    if (e.suppressed > 0) {
-      std::fprintf(stderr, "ballchain_server: %s (%" PRIu64 " more like it since the last report)\n",
-                   message.c_str(), e.suppressed);
-    } else {
-      std::fprintf(stderr, "ballchain_server: %s\n", message.c_str());
-    }
-    e.printed = true;
-    e.last_ns = now;
-    e.suppressed = 0;
-  }
-
- private:
-  struct Entry {
-    bool printed = false;
-    std::int64_t last_ns = 0;
-    std::uint64_t suppressed = 0;
-  };
-  std::mutex mutex_;
-  std::map<std::string, Entry> entries_;
-};
-
-/// What the worker hands the estimator for one frame.
 struct EstimatorFrame {
   const double* q_T = nullptr;  ///< 3 m channels, sensor frames, tesla; NaN = dropped (missing, saturated)
   /// When the field was measured: the mean end of conversion of the samples
@@ -264,10 +237,9 @@ class SettingsSync {
     }
     if (differ_.empty()) {
       state_ = kDone;
-      std::fprintf(stderr,
-                   "ballchain_server: board confirms the setup's sensor settings (%zu sensor%s, %zu command%s)\n",
-                   wanted_.size(), wanted_.size() == 1 ? "" : "s", commands_.size(),
-                   commands_.size() == 1 ? "" : "s");
+      log_.line("board confirms the setup's sensor settings (" + std::to_string(wanted_.size()) + " sensor" +
+                (wanted_.size() == 1 ? "" : "s") + ", " + std::to_string(commands_.size()) + " command" +
+                (commands_.size() == 1 ? "" : "s") + ")");
     }
   }
 
@@ -356,25 +328,71 @@ class SettingsSync {
   std::vector<Problem> refused_;  // ERROR BAD_SETTINGS of this attempt
 };
 
-/// A frame queued for the worker: the converted frame plus the board-to-host
-/// clock mapping in force when it arrived.
-struct QueuedFrame {
-  io::RawField raw;
-  /// Host steady clock (us) of a board instant = board us + this.
-  std::int64_t board_to_steady_us = 0;
+std::vector<int> setup_addresses(const Setup& setup) {
+  std::vector<int> out;
+  for (const SensorSpec& s : setup.sensors) out.push_back(s.i2c_address);
+  return out;
+}
+
+/// Recorded raw_field_t (a replayed log, or LCM input) -> frames for the
+/// estimator, their clocks mapped as live: the running minimum of (host
+/// receive - board close) over the stream, restarted when the board clock
+/// went back (a board reset). The recorded age of each measurement at its
+/// arrival is kept: its steady time is now - (utime - sample time).
+class RecordedFrames {
+ public:
+  explicit RecordedFrames(const Setup& setup) : setup_(setup) {}
+
+  /// `raw` as it arrives now (steady clock `arrival_ns`); the setup's
+  /// addresses stand in for the ones raw_field_t does not carry.
+  QueuedFrame convert(const raw_field_t& raw, std::int64_t arrival_ns, std::uint64_t* saturated) {
+    QueuedFrame q;
+    io::RawField& f = q.raw;
+    f.host_utime = raw.utime;
+    f.arrival_ns = arrival_ns;
+    f.board_utime = raw.board_utime;
+    f.seq = static_cast<std::uint32_t>(raw.seq);
+    f.num_sensors = std::min<int>({raw.num_sensors, io::kMaxSensors, static_cast<int>(raw.field_T.size()),
+                                   static_cast<int>(raw.sensor_status.size()),
+                                   static_cast<int>(raw.sample_utime.size())});
+    *saturated = 0;
+    for (int j = 0; j < f.num_sensors; ++j) {
+      for (int a = 0; a < 3; ++a) f.field_T[j][a] = raw.field_T[j][a];
+      f.sensor_status[j] = raw.sensor_status[j];
+      f.sample_utime[j] = raw.sample_utime[j];
+      f.address[j] = static_cast<std::uint8_t>(setup_.sensors[std::min(j, setup_.num_sensors() - 1)].i2c_address);
+      *saturated += raw.sensor_status[j] == io::kSensorSaturated;
+    }
+    if (have_board_ && f.board_utime < last_board_utime_) clock_.reset();
+    have_board_ = true;
+    last_board_utime_ = f.board_utime;
+    clock_.observe(f.host_utime, f.board_utime);
+    q.board_to_steady_us = clock_.offset_us() + (f.arrival_ns / 1000 - f.host_utime);
+    return q;
+  }
+
+ private:
+  const Setup& setup_;
+  io::BoardClock clock_;
+  bool have_board_ = false;
+  std::int64_t last_board_utime_ = 0;
 };
 
 }  // namespace
 
 struct Server::Impl {
   Impl(const Setup& s, ServerOptions o, ::lcm::LCM& l)
-      : setup(s), options(std::move(o)), lcm(l), channels(options.channel_prefix), estimator(make_estimator(s, options.estimator == EstimatorKind::kFilter)),
+      : setup(s),
+        options(std::move(o)),
+        lcm(l),
+        channels(options.channel_prefix),
+        log(options.log),
+        estimator(make_estimator(s, options.estimator == EstimatorKind::kFilter)),
         per_frame(options.per_frame_channel && options.estimator == EstimatorKind::kFilter
                       ? make_estimator(s, false)
                       : nullptr),
-        q_T(static_cast<std::size_t>(s.num_channels())), histogram(kHistogramBins, 0) {
-    window_latency_us.reserve(1 << 16);
-  }
+        q_T(static_cast<std::size_t>(s.num_channels())),
+        sensor_map(setup_addresses(s)) {}
 
   // --- shared between the threads ---------------------------------------
   Setup setup;
@@ -382,46 +400,34 @@ struct Server::Impl {
   ::lcm::LCM& lcm;
   Channels channels;
   RateLimitedLog log;
-
-  mutable std::mutex ring_mutex;
-  std::condition_variable ring_cv;
-  std::array<QueuedFrame, kRingSize> ring;
-  std::size_t ring_head = 0, ring_count = 0;  // oldest entry, entries queued
-  std::uint64_t host_queue_drops = 0;         // under ring_mutex
-  bool reader_done = false;                   // under ring_mutex
+  FrameRing ring;
+  LatencyStats latency;
 
   mutable std::mutex stats_mutex;
-  io::StreamStats stream_stats;  // snapshot from the reader (replay: its own counts)
+  io::StreamStats stream_stats;  // snapshot from the reader (replay, LCM input: their own counts)
   bool connected = false;
   std::uint64_t reconnects = 0;
+  // Good CRC, payload did not parse: io::StreamStats does not count these
+  // (push() reports each as kMalformed), so the reader does.
+  std::uint64_t frames_malformed = 0;
 
   // --- worker only ---------------------------------------------------------
   std::unique_ptr<AnyEstimator> estimator;  // what SHAPE carries
   std::unique_ptr<AnyEstimator> per_frame;  // SHAPE_FRAME, when asked for beside the filter
   std::vector<double> q_T;
-  std::array<QueuedFrame, kRingSize> batch;
-  std::vector<std::uint64_t> histogram;
-  std::vector<std::int32_t> window_latency_us;
+  FrameRing::Batch batch;
+  SensorMap sensor_map;
   mutable std::mutex totals_mutex;  // worker's counters, read by totals()
   std::uint64_t estimates = 0, skipped = 0, raw_published = 0, converged = 0, not_converged = 0;
   std::uint64_t status_frames_ok = 0, status_estimates = 0;
   std::int64_t status_last_ns = 0;
-  std::vector<int> sensor_index;       // setup sensor j -> index in the frame
-  std::vector<std::uint8_t> map_key;   // frame addresses the map was made for
 
   // ------------------------------------------------------------------------
-  void enqueue(const QueuedFrame& field) {
-    {
-      std::lock_guard<std::mutex> lock(ring_mutex);
-      if (ring_count == kRingSize) {  // full: overwrite the oldest
-        ring_head = (ring_head + 1) % kRingSize;
-        --ring_count;
-        ++host_queue_drops;
-      }
-      ring[(ring_head + ring_count) % kRingSize] = field;
-      ++ring_count;
-    }
-    ring_cv.notify_one();
+  /// What STATUS calls the source.
+  std::string source_name() const {
+    if (!options.replay_log.empty()) return options.replay_log;
+    if (!options.lcm_input.empty()) return "lcm:" + options.lcm_input;
+    return options.device;
   }
 
   void publish_stats(const io::FrameStream& stream, bool is_connected) {
@@ -430,54 +436,16 @@ struct Server::Impl {
     connected = is_connected;
   }
 
-  // Sensor j of the setup -> index in the frame: by I2C address when every
-  // setup address is in the frame, else by position.
-  bool map_sensors(const io::RawField& f) {
-    if (map_key.size() == static_cast<std::size_t>(f.num_sensors) &&
-        std::equal(map_key.begin(), map_key.end(), f.address.begin())) {
-      return !sensor_index.empty();
-    }
-    map_key.assign(f.address.begin(), f.address.begin() + f.num_sensors);
-    sensor_index.clear();
-    const int m = setup.num_sensors();
-    std::vector<int> by_address(m, -1);
-    bool all_found = true;
-    for (int j = 0; j < m; ++j) {
-      for (int i = 0; i < f.num_sensors; ++i) {
-        if (f.address[i] == setup.sensors[j].i2c_address) by_address[j] = i;
-      }
-      all_found = all_found && by_address[j] >= 0;
-    }
-    if (all_found) {
-      sensor_index = by_address;
-    } else if (f.num_sensors == m) {
-      for (int j = 0; j < m; ++j) sensor_index.push_back(j);
-    } else {
-      log.print("sensor-map", "the board sends " + std::to_string(f.num_sensors) + " sensors but the setup has " +
-                                  std::to_string(m) + " (addresses differ too): no estimates");
-      return false;
-    }
-    return true;
-  }
-
   void estimate_and_publish(const QueuedFrame& frame) {
     const io::RawField& f = frame.raw;
-    const double nan = std::numeric_limits<double>::quiet_NaN();
-    const bool mapped = map_sensors(f);
+    if (sensor_map.update(f) && sensor_map.mapping() == SensorMap::Mapping::kNone) {
+      log.print("sensor-map", "the board sends " + std::to_string(f.num_sensors) + " sensors but the setup has " +
+                                  std::to_string(setup.num_sensors()) + " (addresses differ too): no estimates");
+    }
     // The sensors used (mapped, status 0; saturated and failed samples are
     // NaN and dropped) give the frame's measurement time: their mean end of
     // conversion on the board clock.
-    std::int64_t board_sum_us = 0;
-    int used = 0;
-    for (int j = 0; j < setup.num_sensors(); ++j) {
-      const int i = mapped ? sensor_index[j] : -1;
-      for (int a = 0; a < 3; ++a) q_T[3 * j + a] = i >= 0 ? f.field_T[i][a] : nan;
-      if (i >= 0 && f.sensor_status[i] == 0) {
-        board_sum_us += f.sample_utime[i];
-        ++used;
-      }
-    }
-    const std::int64_t board_us = used > 0 ? board_sum_us / used : f.board_utime;
+    const std::int64_t board_us = sensor_map.gather(f, q_T.data());
     const std::int64_t sample_steady_us = board_us + frame.board_to_steady_us;
     EstimatorFrame input;
     input.q_T = q_T.data();
@@ -503,9 +471,7 @@ struct Server::Impl {
       lcm.publish(channels.shape_frame, &frame_msg);
     }
     // latency until the publish call returned (what a subscriber can see)
-    const std::int64_t published_us = steady_ns() / 1000 - sample_steady_us;
-    histogram[std::min<std::int64_t>(std::max<std::int64_t>(published_us, 0), kHistogramBins - 1)]++;
-    window_latency_us.push_back(static_cast<std::int32_t>(std::min<std::int64_t>(published_us, 1 << 30)));
+    latency.record(steady_ns() / 1000 - sample_steady_us);
     std::lock_guard<std::mutex> lock(totals_mutex);
     ++estimates;
     if (usable(msg)) {
@@ -522,20 +488,19 @@ struct Server::Impl {
   void publish_status(std::int64_t now_ns) {
     status_t msg;
     msg.utime = wall_utime();
-    msg.device = options.replay_log.empty() ? options.device : options.replay_log;
-    std::uint64_t drops;
-    {
-      std::lock_guard<std::mutex> lock(ring_mutex);
-      drops = host_queue_drops;
-    }
+    msg.device = source_name();
+    const std::uint64_t drops = ring.drops();
     io::StreamStats s;
     {
       std::lock_guard<std::mutex> lock(stats_mutex);
       s = stream_stats;
       msg.device_connected = connected;
+      msg.frames_malformed = static_cast<std::int64_t>(frames_malformed);
     }
     msg.frames_ok = static_cast<std::int64_t>(s.frames_ok);
-    msg.frames_bad_crc = static_cast<std::int64_t>(s.frames_rejected());
+    msg.frames_rejected = static_cast<std::int64_t>(s.frames_rejected());
+    msg.frames_bad_crc = static_cast<std::int64_t>(s.frames_bad_crc);
+
     msg.frames_dropped = static_cast<std::int64_t>(s.frames_dropped + drops);
     msg.bytes_discarded = static_cast<std::int64_t>(s.bytes_discarded);
     msg.samples_saturated = static_cast<std::int64_t>(s.samples_saturated);
@@ -547,37 +512,23 @@ struct Server::Impl {
     }
     msg.frame_rate_hz = dt > 0 ? (s.frames_ok - status_frames_ok) / dt : 0.0;
     msg.estimate_rate_hz = dt > 0 ? (est - status_estimates) / dt : 0.0;
-    if (!window_latency_us.empty()) {
-      auto mid = window_latency_us.begin() + window_latency_us.size() / 2;
-      std::nth_element(window_latency_us.begin(), mid, window_latency_us.end());
-      msg.latency_p50_us = *mid;
-      msg.latency_max_us = *std::max_element(window_latency_us.begin(), window_latency_us.end());
-    } else {
-      msg.latency_p50_us = 0;
-      msg.latency_max_us = 0;
-    }
-    window_latency_us.clear();
+    const LatencyStats::Window w = latency.take_window();
+    msg.latency_p50_us = w.p50_us;
+    msg.latency_max_us = w.max_us;
     status_frames_ok = s.frames_ok;
     status_estimates = est;
     status_last_ns = now_ns;
     lcm.publish(channels.status, &msg);
   }
 
-  void worker_loop() {
+  /// `republish_raw`: frames from the serial device go out on RAW too; LCM
+  /// input is already on LCM.
+  void worker_loop(bool republish_raw) {
     const std::int64_t period_ns = static_cast<std::int64_t>(options.status_period_s * 1e9);
     std::int64_t next_status_ns = steady_ns();
     for (;;) {
-      std::size_t n = 0;
       bool done = false;
-      {
-        std::unique_lock<std::mutex> lock(ring_mutex);
-        ring_cv.wait_for(lock, std::chrono::milliseconds(20), [&] { return ring_count > 0 || reader_done; });
-        n = ring_count;
-        for (std::size_t i = 0; i < n; ++i) batch[i] = ring[(ring_head + i) % kRingSize];
-        ring_head = (ring_head + n) % kRingSize;
-        ring_count = 0;
-        done = reader_done;
-      }
+      const std::size_t n = ring.take_all(batch, std::chrono::milliseconds(20), &done);
       // Every queued frame is estimated in order while it is fresh; a frame
       // older than the backlog budget is skipped (counted) so the estimator
       // catches up with the newest, which is always estimated.
@@ -588,13 +539,15 @@ struct Server::Impl {
         } else {
           ++skipped_now;
         }
-        const raw_field_t raw = to_message(batch[i].raw);
-        lcm.publish(channels.raw, &raw);
+        if (republish_raw) {
+          const raw_field_t raw = to_message(batch[i].raw);
+          lcm.publish(channels.raw, &raw);
+        }
       }
       if (n > 0) {
         std::lock_guard<std::mutex> lock(totals_mutex);
         skipped += skipped_now;
-        raw_published += n;
+        if (republish_raw) raw_published += n;
       }
       const std::int64_t now = steady_ns();
       if (now >= next_status_ns) {
@@ -651,7 +604,7 @@ struct Server::Impl {
         QueuedFrame q;
         q.raw = f;
         q.board_to_steady_us = link.clock.offset_us();
-        enqueue(q);
+        ring.push(q);
         for (int j = 0; j < f.num_sensors; ++j) {
           if (f.sensor_status[j] != 0) {
             log.print("sensor-status-" + std::to_string(f.address[j]) + "-" + std::to_string(f.sensor_status[j]),
@@ -666,12 +619,13 @@ struct Server::Impl {
         if (link.info_logged) break;
         link.info_logged = true;
         const ballchain_wire_info_t& i = stream.info();
-        std::fprintf(stderr,
-                     "ballchain_server: board firmware %d.%d.%d, protocol %d, %d sensors, %u baud, I2C %u kHz, "
-                     "conversion %u us\n",
-                     i.fw_major, i.fw_minor, i.fw_patch, i.protocol_version, i.num_sensors,
-                     static_cast<unsigned>(i.uart_baud), static_cast<unsigned>(i.i2c_khz),
-                     static_cast<unsigned>(i.conversion_us));
+        char line[160];
+        std::snprintf(line, sizeof line,
+                      "board firmware %d.%d.%d, protocol %d, %d sensors, %u baud, I2C %u kHz, conversion %u us",
+                      i.fw_major, i.fw_minor, i.fw_patch, i.protocol_version, i.num_sensors,
+                      static_cast<unsigned>(i.uart_baud), static_cast<unsigned>(i.i2c_khz),
+                      static_cast<unsigned>(i.conversion_us));
+        log.line(line);
         break;
       }
       case io::StreamEvent::kError: {
@@ -689,8 +643,9 @@ struct Server::Impl {
       case io::StreamEvent::kBadCrc:
       case io::StreamEvent::kTooLong:
         log.print("bad-frames", options.device + ": frames rejected (bad CRC or length): " +
-                                    std::to_string(stream.stats().frames_bad_crc + stream.stats().frames_too_long) +
-                                    " so far; noise on the line, or a wrong baud rate?");
+                                    std::to_string(stream.stats().frames_bad_crc) + " bad CRC, " +
+                                    std::to_string(stream.stats().frames_too_long) +
+                                    " too long so far; noise on the line, or a wrong baud rate?");
         break;
       case io::StreamEvent::kBadVersion:
         log.print("bad-version", options.device + ": board speaks protocol " +
@@ -699,6 +654,10 @@ struct Server::Impl {
                   60.0);
         break;
       case io::StreamEvent::kMalformed:
+        {
+          std::lock_guard<std::mutex> lock(stats_mutex);
+          ++frames_malformed;
+        }
         log.print("malformed", options.device + ": a frame with a good CRC did not parse (protocol mismatch?)");
         break;
       case io::StreamEvent::kOther:
@@ -735,7 +694,7 @@ struct Server::Impl {
           std::lock_guard<std::mutex> lock(stats_mutex);
           ++reconnects;
         }
-        std::fprintf(stderr, "ballchain_server: %s: reconnected\n", options.device.c_str());
+        log.line(options.device + ": reconnected");
         was_connected = true;
         publish_stats(stream, true);
         start_link(link, port, stream);
@@ -746,8 +705,9 @@ struct Server::Impl {
       if (r.status == io::IoStatus::kDisconnected) {
         port.close();
         if (was_connected) {
-          std::fprintf(stderr, "ballchain_server: %s: device disconnected (%s); reconnecting\n",
-                       options.device.c_str(), r.error_number ? std::strerror(r.error_number) : "hangup");
+          log.line(options.device + ": device disconnected (" +
+                   (r.error_number ? std::string(std::strerror(r.error_number)) : std::string("hangup")) +
+                   "); reconnecting");
         }
         was_connected = false;
         publish_stats(stream, false);
@@ -764,25 +724,31 @@ struct Server::Impl {
     }
   }
 
+  /// Re-estimates the raw_field_t events on options.replay_channel of a log.
+  /// A log with none is an error that names the channels it does have (the
+  /// output prefix never renames the input).
   int run_replay(const std::atomic<bool>& stop) {
     ::lcm::LogFile log_file(options.replay_log, "r");
     if (!log_file.good()) {
-      std::fprintf(stderr, "ballchain_server: %s: cannot read the lcm-logger file\n", options.replay_log.c_str());
+      log.line(options.replay_log + ": cannot read the lcm-logger file");
       return 1;
     }
     {
       std::lock_guard<std::mutex> lock(stats_mutex);
       connected = true;
     }
+    const std::string& channel = options.replay_channel;
+    std::set<std::string> other_channels;
     std::uint64_t decoded = 0, undecodable = 0;
     std::int64_t first_log_utime = -1, start_ns = 0;
-    io::BoardClock clock;
-    bool have_board = false;
-    std::int64_t last_board_utime = 0;
+    RecordedFrames frames(setup);
     while (!stop.load(std::memory_order_relaxed)) {
       const ::lcm::LogEvent* event = log_file.readNextEvent();
       if (event == nullptr) break;
-      if (event->channel != channels.raw) continue;
+      if (event->channel != channel) {
+        other_channels.insert(event->channel);
+        continue;
+      }
       if (options.replay_speed > 0) {  // pace by the log's timestamps
         const std::int64_t now = steady_ns();
         if (first_log_utime < 0) {
@@ -799,30 +765,8 @@ struct Server::Impl {
         continue;
       }
       ++decoded;
-      QueuedFrame q;
-      io::RawField& f = q.raw;
-      f.host_utime = raw.utime;
-      f.arrival_ns = steady_ns();
-      f.board_utime = raw.board_utime;
-      f.seq = static_cast<std::uint32_t>(raw.seq);
-      f.num_sensors = std::min<int>(raw.num_sensors, io::kMaxSensors);
       std::uint64_t saturated = 0;
-      for (int j = 0; j < f.num_sensors; ++j) {
-        for (int a = 0; a < 3; ++a) f.field_T[j][a] = raw.field_T[j][a];
-        f.sensor_status[j] = raw.sensor_status[j];
-        f.sample_utime[j] = raw.sample_utime[j];
-        f.address[j] = static_cast<std::uint8_t>(setup.sensors[std::min(j, setup.num_sensors() - 1)].i2c_address);
-        saturated += raw.sensor_status[j] == io::kSensorSaturated;
-      }
-      // The recorded clocks, mapped as live: the running minimum of (host
-      // receive - board close) over the log, restarted when the board clock
-      // went back (a board reset). The recorded age of each measurement at
-      // its arrival is kept: its steady time is now - (utime - sample time).
-      if (have_board && f.board_utime < last_board_utime) clock.reset();
-      have_board = true;
-      last_board_utime = f.board_utime;
-      clock.observe(f.host_utime, f.board_utime);
-      q.board_to_steady_us = clock.offset_us() + (f.arrival_ns / 1000 - f.host_utime);
+      const QueuedFrame q = frames.convert(raw, steady_ns(), &saturated);
       {
         std::lock_guard<std::mutex> lock(stats_mutex);
         ++stream_stats.frames_ok;
@@ -830,14 +774,86 @@ struct Server::Impl {
       }
       estimate_and_publish(q);
     }
-    if (undecodable > 0) {
-      std::fprintf(stderr, "ballchain_server: %s: %" PRIu64 " %s events did not decode as raw_field_t\n",
-                   options.replay_log.c_str(), undecodable, channels.raw.c_str());
+    if (decoded == 0 && !stop.load(std::memory_order_relaxed)) {
+      std::string line = options.replay_log + ": no raw_field_t to replay on " + channel;
+      if (undecodable > 0) {
+        line += " (" + std::to_string(undecodable) +
+                " events did not decode as raw_field_t: recorded before protocol 2?)";
+      } else if (other_channels.empty()) {
+        line += ": the log has no events";
+      } else {
+        line += "; the log has ";
+        for (auto it = other_channels.begin(); it != other_channels.end(); ++it) {
+          line += (it == other_channels.begin() ? "" : ", ") + *it;
+        }
+        line += " (choose one with --replay-channel)";
+      }
+      log.line(line);
+      return 1;
     }
-    std::fprintf(stderr, "ballchain_server: replayed %" PRIu64 " frames from %s\n", decoded,
-                 options.replay_log.c_str());
+    if (undecodable > 0) {
+      log.line(options.replay_log + ": " + std::to_string(undecodable) + " " + channel +
+               " events did not decode as raw_field_t");
+    }
+    log.line("replayed " + std::to_string(decoded) + " frames from " + options.replay_log + " (" + channel + ")");
     publish_status(steady_ns());
     return 0;
+  }
+
+  /// The reader for LCM input: raw_field_t from options.lcm_input into the
+  /// ring, as the serial reader does with frames. `device_connected` means a
+  /// message arrived within the last second.
+  void lcm_reader_loop(const std::atomic<bool>& stop) {
+    RecordedFrames frames(setup);
+    std::int64_t last_message_ns = -1;
+    std::uint64_t undecodable = 0;
+    struct Handler {
+      Impl& s;
+      RecordedFrames& frames;
+      std::int64_t& last_message_ns;
+      std::uint64_t& undecodable;
+      void on_raw(const ::lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+        const std::int64_t now = steady_ns();
+        last_message_ns = now;
+        raw_field_t raw;
+        if (raw.decode(rbuf->data, 0, rbuf->data_size) < 0) {
+          ++undecodable;
+          s.log.print("lcm-input-undecodable", channel + ": " + std::to_string(undecodable) +
+                                                   " messages did not decode as raw_field_t (protocol 2)");
+          return;
+        }
+        std::uint64_t saturated = 0;
+        const QueuedFrame q = frames.convert(raw, now, &saturated);
+        {
+          std::lock_guard<std::mutex> lock(s.stats_mutex);
+          ++s.stream_stats.frames_ok;
+          s.stream_stats.samples_saturated += saturated;
+          s.connected = true;
+        }
+        s.ring.push(q);
+      }
+    } handler{*this, frames, last_message_ns, undecodable};
+    ::lcm::Subscription* sub = lcm.subscribe(options.lcm_input, &Handler::on_raw, &handler);
+    while (!stop.load(std::memory_order_relaxed)) {
+      if (lcm.handleTimeout(50) < 0) {
+        log.print("lcm-handle", "LCM input " + options.lcm_input + ": receiving failed");
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      }
+      const bool recent = last_message_ns >= 0 && steady_ns() - last_message_ns < 1000000000;
+      std::lock_guard<std::mutex> lock(stats_mutex);
+      connected = recent;
+    }
+    lcm.unsubscribe(sub);
+  }
+
+  /// The two threads: `reader` fills the ring until `stop`, the worker
+  /// estimates.
+  template <typename Reader>
+  void run_threads(Reader reader, bool republish_raw) {
+    std::thread worker([this, republish_raw] { worker_loop(republish_raw); });
+    reader();
+    ring.close();
+    worker.join();
   }
 };
 
@@ -849,23 +865,22 @@ Server::~Server() { delete impl_; }
 int Server::run(const std::atomic<bool>& stop) {
   Impl& s = *impl_;
   if (!s.options.replay_log.empty()) return s.run_replay(stop);
+  if (!s.options.lcm_input.empty()) {
+    s.log.line("reading raw_field_t from LCM channel " + s.options.lcm_input + "; publishing " + s.channels.shape +
+               ", " + s.channels.status);
+    s.run_threads([&] { s.lcm_reader_loop(stop); }, false);
+    return 0;
+  }
   io::SerialPort port;
   try {
     port.open(s.options.device, s.options.baud);
   } catch (const io::SerialError& e) {
-    std::fprintf(stderr, "ballchain_server: %s\n", e.what());
+    s.log.line(e.what());
     return 1;
   }
-  std::fprintf(stderr, "ballchain_server: reading %s at %d baud; publishing %s, %s, %s\n", s.options.device.c_str(),
-               s.options.baud, s.channels.raw.c_str(), s.channels.shape.c_str(), s.channels.status.c_str());
-  std::thread worker([&s] { s.worker_loop(); });
-  s.reader_loop(port, stop);
-  {
-    std::lock_guard<std::mutex> lock(s.ring_mutex);
-    s.reader_done = true;
-  }
-  s.ring_cv.notify_one();
-  worker.join();
+  s.log.line("reading " + s.options.device + " at " + std::to_string(s.options.baud) + " baud; publishing " +
+             s.channels.raw + ", " + s.channels.shape + ", " + s.channels.status);
+  s.run_threads([&] { s.reader_loop(port, stop); }, true);
   return 0;
 }
 
@@ -876,58 +891,42 @@ ServerTotals Server::totals() const {
     std::lock_guard<std::mutex> lock(s.stats_mutex);
     t.frames_ok = s.stream_stats.frames_ok;
     t.frames_rejected = s.stream_stats.frames_rejected();
+    t.frames_bad_crc = s.stream_stats.frames_bad_crc;
+    t.frames_malformed = s.frames_malformed;
     t.sequence_gaps = s.stream_stats.frames_dropped;
     t.bytes_discarded = s.stream_stats.bytes_discarded;
     t.reconnects = s.reconnects;
     t.samples_saturated = s.stream_stats.samples_saturated;
   }
-  {
-    std::lock_guard<std::mutex> lock(s.ring_mutex);
-    t.host_queue_drops = s.host_queue_drops;
-  }
+  t.host_queue_drops = s.ring.drops();
   t.frames_dropped = t.sequence_gaps + t.host_queue_drops;
-  std::lock_guard<std::mutex> lock(s.totals_mutex);
-  t.estimates = s.estimates;
-  t.skipped = s.skipped;
-  t.raw_published = s.raw_published;
-  t.estimates_converged = s.converged;
-  t.estimates_not_converged = s.not_converged;
-  std::uint64_t total = 0;
-  for (std::uint64_t c : s.histogram) total += c;
-  if (total > 0) {
-    auto quantile = [&](double q) {
-      const std::uint64_t rank = static_cast<std::uint64_t>(q * (total - 1));
-      std::uint64_t seen = 0;
-      for (int i = 0; i < kHistogramBins; ++i) {
-        seen += s.histogram[i];
-        if (seen > rank) return static_cast<double>(i);
-      }
-      return static_cast<double>(kHistogramBins - 1);
-    };
-    t.latency_p50_us = quantile(0.5);
-    t.latency_p99_us = quantile(0.99);
-    for (int i = kHistogramBins - 1; i >= 0; --i) {
-      if (s.histogram[i] > 0) {
-        t.latency_max_us = i;
-        break;
-      }
-    }
+  {
+    std::lock_guard<std::mutex> lock(s.totals_mutex);
+    t.estimates = s.estimates;
+    t.skipped = s.skipped;
+    t.raw_published = s.raw_published;
+    t.estimates_converged = s.converged;
+    t.estimates_not_converged = s.not_converged;
   }
+  const LatencyStats::Run latency = s.latency.snapshot();
+  t.latency_p50_us = latency.p50_us;
+  t.latency_p99_us = latency.p99_us;
+  t.latency_max_us = latency.max_us;
   return t;
 }
 
 std::string Server::summary_line() const {
   const ServerTotals t = totals();
-  char buf[512];
+  char buf[640];
   std::snprintf(buf, sizeof buf,
-                "frames_ok %" PRIu64 ", frames_bad_crc %" PRIu64 ", frames_dropped %" PRIu64
-                " (sequence gaps %" PRIu64 ", host queue %" PRIu64 "), bytes_discarded %" PRIu64
-                ", estimates %" PRIu64 " (converged %" PRIu64 ", skipped frames %" PRIu64 "), reconnects %" PRIu64
-                ", latency p50 %.0f us p99 %.0f us max %.0f us, samples_saturated %" PRIu64,
-                t.frames_ok, t.frames_rejected, t.frames_dropped, t.sequence_gaps, t.host_queue_drops,
-                t.bytes_discarded, t.estimates, t.estimates_converged, t.skipped, t.reconnects, t.latency_p50_us,
-                t.latency_p99_us, t.latency_max_us, t.samples_saturated);
+                "frames_ok %" PRIu64 ", frames_rejected %" PRIu64 " (bad CRC %" PRIu64 "), frames_malformed %" PRIu64
+                ", frames_dropped %" PRIu64 " (sequence gaps %" PRIu64 ", host queue %" PRIu64
+                "), bytes_discarded %" PRIu64 ", estimates %" PRIu64 " (converged %" PRIu64 ", skipped frames %" PRIu64
+                "), reconnects %" PRIu64 ", latency p50 %.0f us p99 %.0f us max %.0f us, samples_saturated %" PRIu64,
+                t.frames_ok, t.frames_rejected, t.frames_bad_crc, t.frames_malformed, t.frames_dropped,
+                t.sequence_gaps, t.host_queue_drops, t.bytes_discarded, t.estimates, t.estimates_converged, t.skipped,
+                t.reconnects, t.latency_p50_us, t.latency_p99_us, t.latency_max_us, t.samples_saturated);
   return buf;
 }
 
-}  // namespace ballchain::lcm
+}  // namespace ballchain::server
