@@ -26,6 +26,16 @@ option(BALLCHAIN_BUILD_FIRMWARE "Build the Arduino firmware and the simavr board
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
+include(cmake/ballchainPkgConfig.cmake)
+
+# ballchain/version.hpp (part of ballchain::model) and the installed setup
+# files (share/ballchain/calib, found by ballchain::calib_file()).
+set(BALLCHAIN_GENERATED_INCLUDE_DIR ${PROJECT_BINARY_DIR}/generated/include)
+configure_file(cmake/version.hpp.in ${BALLCHAIN_GENERATED_INCLUDE_DIR}/ballchain/version.hpp @ONLY)
+install(FILES ${BALLCHAIN_GENERATED_INCLUDE_DIR}/ballchain/version.hpp
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ballchain)
+set(BALLCHAIN_INSTALL_CALIB_DIR ${CMAKE_INSTALL_DATADIR}/ballchain/calib)
+install(DIRECTORY calib/ DESTINATION ${BALLCHAIN_INSTALL_CALIB_DIR} FILES_MATCHING PATTERN "*.yaml")
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(Ceres 2.1 REQUIRED)
@@ -62,12 +72,28 @@ set_target_properties(ballchain_core PROPERTIES EXPORT_NAME core)
 target_link_libraries(ballchain_core INTERFACE ballchain::model ballchain::setup ballchain::simulation
                       ballchain::calibration ballchain::analysis)
 install(TARGETS ballchain_core EXPORT ballchainTargets)
+
+ballchain_pkg_config(model DESCRIPTION "field model, estimator, filter (header-heavy)"
+                     REQUIRES eigen3 LIBS "-L\${libdir} -lballchain_model")
+ballchain_pkg_config(setup DESCRIPTION "setup and field-data files" REQUIRES ballchain-model yaml-cpp
+                     LIBS "-L\${libdir} -lballchain_setup"
+                     CFLAGS "-DBALLCHAIN_PACKAGE_CALIB_DIR=\\\"\${datadir}/ballchain/calib\\\"")
+ballchain_pkg_config(simulation DESCRIPTION "simulated rigs" REQUIRES ballchain-setup
+                     LIBS "-L\${libdir} -lballchain_simulation")
+ballchain_pkg_config(calibration DESCRIPTION "tare, region gains, model identification" REQUIRES ballchain-setup
+                     LIBS "-L\${libdir} -lballchain_calibration -lceres")
+ballchain_pkg_config(analysis DESCRIPTION "the paper's analyses"
+                     REQUIRES ballchain-calibration ballchain-simulation
+                     LIBS "-L\${libdir} -lballchain_analysis")
+ballchain_pkg_config(core DESCRIPTION "model, setup, simulation, calibration and analysis"
+                     REQUIRES ballchain-analysis)
 if(BALLCHAIN_BUILD_APPS)
   find_package(CLI11 REQUIRED)
   find_package(nlohmann_json 3 REQUIRED)
+  add_subdirectory(apps/common)
   add_subdirectory(apps/ballchain_analyze)
 endif()
-foreach(optional_dir src/wire firmware sim src/io src/lcm apps/ballchain_server apps/ballchain_sim)
+foreach(optional_dir src/wire firmware sim src/io src/lcm src/server apps/ballchain_server apps/ballchain_sim)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${optional_dir}/CMakeLists.txt)
     add_subdirectory(${optional_dir})
   endif()
@@ -82,12 +108,19 @@ if(BALLCHAIN_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 
-# Exported package: find_package(ballchain CONFIG REQUIRED) -> ballchain::core
+# Exported package: find_package(ballchain CONFIG REQUIRED [COMPONENTS
+# model setup simulation calibration analysis core wire io lcm server])
+if(TARGET ballchain_lcm)
+  set(BALLCHAIN_HAVE_LCM TRUE)
+else()
+  set(BALLCHAIN_HAVE_LCM FALSE)
+endif()
 install(EXPORT ballchainTargets NAMESPACE ballchain::
         DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ballchain)
 configure_package_config_file(cmake/ballchainConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/ballchainConfig.cmake
-  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ballchain)
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ballchain
+  PATH_VARS BALLCHAIN_INSTALL_CALIB_DIR)
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/ballchainConfigVersion.cmake
   COMPATIBILITY SameMinorVersion)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/ballchainConfig.cmake

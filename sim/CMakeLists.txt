@@ -46,6 +46,7 @@ target_compile_options(ballchain_sim_field PRIVATE ${BALLCHAIN_WARNINGS})
 if(BALLCHAIN_BUILD_APPS AND TARGET ballchain_wire)
   add_executable(ballchain_simavr_board ballchain_simavr_board.cpp)
   target_link_libraries(ballchain_simavr_board PRIVATE ballchain_simavr ballchain_sim_field ballchain::wire
+                        ballchain::app_support
                         CLI11::CLI11 ${BALLCHAIN_UTIL_LIBRARY})
   target_compile_options(ballchain_simavr_board PRIVATE ${BALLCHAIN_WARNINGS})
   target_compile_definitions(ballchain_simavr_board PRIVATE

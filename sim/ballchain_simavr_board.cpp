@@ -7,6 +7,10 @@
 //       [--earth-uT X,Y,Z] [--seed N] [--elf PATH] [--no-realtime]
 //       [--duration-s D]
 //
+// --trajectory sweep is ballchain_sim's sweep (sweep_gamma, field_source.hpp):
+// psi 0 -> 150 deg -> 0 per --sweep-period-s while phi turns 360 deg per
+// three periods; --phi-deg / --psi-deg set the static shape.
+//
 // First stdout line: `pty: PATH`. Runs until killed (SIGINT/SIGTERM exit
 // cleanly) or for --duration-s of emulated time. Paced to wall-clock time
 // unless --no-realtime. Bytes the reader does not take are buffered up to
@@ -25,8 +29,10 @@
 #include <deque>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <thread>
 
+#include "app_support.hpp"
 #include "ballchain/setup.hpp"
 #include "field_source.hpp"
 #include "simavr_board.hpp"
@@ -45,11 +51,14 @@ int main(int argc, char** argv) {
   uint32_t seed = 1;
   bool no_realtime = false, datasheet_noise = false;
   app.add_option("--setup", setup_path, "setup YAML (sensors, chain, base pose)")->required();
-  app.add_option("--phi-deg", phi_deg, "bending plane, degrees");
-  app.add_option("--psi-deg", psi_deg, "bending angle, degrees");
-  app.add_option("--trajectory", trajectory, "static, or sweep (phi turns 360 deg per --sweep-period-s)")
+  app.add_option("--phi-deg", phi_deg, "static shape: bending plane, degrees");
+  app.add_option("--psi-deg", psi_deg, "static shape: bending angle, degrees");
+  app.add_option("--trajectory", trajectory,
+                 "static (--phi-deg, --psi-deg), or sweep (ballchain_sim's: psi 0..150 deg and back per "
+                 "--sweep-period-s while phi turns 360 deg per 3 periods)")
       ->check(CLI::IsMember({"static", "sweep"}));
-  app.add_option("--sweep-period-s", sweep_period_s, "seconds per sweep turn")->check(CLI::PositiveNumber);
+  app.add_option("--sweep-period-s", sweep_period_s, "period of psi in the sweep, seconds")
+      ->check(CLI::PositiveNumber);
   app.add_option("--noise-uT", noise_uT, "Gaussian noise per axis, microtesla (sigma)")->check(CLI::NonNegativeNumber);
   app.add_flag("--datasheet-noise", datasheet_noise,
                "noise with the MLX90393 datasheet's sigma for the OSR/DIG_FILT in force (instead of --noise-uT)");
@@ -58,23 +67,17 @@ int main(int argc, char** argv) {
   app.add_option("--elf", elf, "firmware ELF");
   app.add_flag("--no-realtime", no_realtime, "run as fast as the emulator can");
   app.add_option("--duration-s", duration_s, "stop after this much emulated time (0: run until killed)");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
+  if (const int code = ballchain::app::parse_command_line(app, argc, argv, "ballchain_simavr_board");
+      code != ballchain::app::kContinue) {
+    return code;
   }
-
-  ballchain::Setup setup;
-  try {
-    setup = ballchain::load_setup(setup_path);
-  } catch (const ballchain::SetupError& e) {
-    std::cerr << e.what() << "\n";
-    return 2;
-  }
+  const std::optional<ballchain::Setup> loaded = ballchain::app::load_setup("ballchain_simavr_board", setup_path);
+  if (!loaded) return ballchain::app::kExitUsage;
+  const ballchain::Setup& setup = *loaded;
   ballchain::sim::Trajectory traj;
   traj.kind = trajectory == "sweep" ? ballchain::sim::Trajectory::Kind::kSweep : ballchain::sim::Trajectory::Kind::kStatic;
-  traj.phi_rad = phi_deg * M_PI / 180.0;
-  traj.psi_rad = psi_deg * M_PI / 180.0;
+  traj.phi_rad = phi_deg * ballchain::kRadPerDeg;
+  traj.psi_rad = psi_deg * ballchain::kRadPerDeg;
   traj.sweep_period_s = sweep_period_s;
   const ballchain::sim::ChainFieldSource field(setup, traj,
                                                Eigen::Vector3d(earth_uT[0], earth_uT[1], earth_uT[2]) * 1e-6);

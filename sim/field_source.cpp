@@ -1,21 +1,14 @@
 #include "field_source.hpp"
 
-#include <cmath>
-
-#include "ballchain/chain_kinematics.hpp"
-
 namespace ballchain::sim {
 
 ChainFieldSource::ChainFieldSource(const Setup& setup, const Trajectory& trajectory,
                                    const Eigen::Vector3d& background_T)
-    : model_(setup), trajectory_(trajectory), background_T_(background_T) {}
+    : model_(rig_model(setup)), trajectory_(trajectory), background_T_(background_T) {}
 
 Eigen::Vector2d ChainFieldSource::gamma_at(double t_s) const {
-  double phi = trajectory_.phi_rad;
-  if (trajectory_.kind == Trajectory::Kind::kSweep && trajectory_.sweep_period_s > 0) {
-    phi += 2.0 * M_PI * t_s / trajectory_.sweep_period_s;
-  }
-  return gamma_from_phi_psi(phi, trajectory_.psi_rad);
+  if (trajectory_.kind == Trajectory::Kind::kSweep) return sweep_gamma(t_s, trajectory_.sweep_period_s);
+  return gamma_from_phi_psi(trajectory_.phi_rad, trajectory_.psi_rad);
 }
 
 std::array<double, 3> ChainFieldSource::field_T(int j, double t_s) const {

@@ -301,209 +301,234 @@ void Mlx90393Model::execute(double t_s) {
   if (cmd_len_ == 0) return;  // address probe
   reply_pos_ = 0;
   reply_pending_ = true;
-  const uint8_t c = cmd_[0];
-  const uint8_t op = c & 0xF0;
-  const uint8_t zyxt = c & 0x0F;
+  const uint8_t op = cmd_[0] & 0xF0;
+  const uint8_t zyxt = cmd_[0] & 0x0F;
   if (t_s < reset_done_s_) error("command less than 1.5 ms after reset", t_s);
-  auto want = [&](size_t n) {
-    if (cmd_len_ != n || cmd_overflow_) {
-      char buf[80];
-      std::snprintf(buf, sizeof buf, "command 0x%02X with %zu bytes, expected %zu", c, cmd_len_, n);
-      error(buf, t_s);
-      return false;
-    }
-    return true;
-  };
   switch (op) {
-    case 0x80:  // EX: leaves burst, wake-on-change and single measurement
-      if (!want(1) || zyxt != 0) {
-        reply_status(kError);
-        break;
-      }
-      mode_ = Mode::kIdle;
-      sm_pending_ = false;
-      reply_status(0);
+    case 0x80: command_exit(zyxt, t_s); break;
+    case 0xF0:
+      if (command_reset(zyxt, t_s)) return;  // the RS bit stays for the next reply too
       break;
-    case 0xF0:  // RT: the RS bit is set in this reply and the next one
-      if (!want(1) || zyxt != 0) {
-        reply_status(kError);
-        break;
-      }
-      power_up(t_s + kResetTime_s);
-      reply_pending_ = true;
-      reply_status(0);
-      return;
-    case 0x10: {  // SB
-      if (!want(1)) {
-        reply_status(kError);
-        break;
-      }
-      const uint8_t axes = zyxt != 0 ? zyxt : static_cast<uint8_t>((regs_[1] >> 6) & 0x0F);
-      if (mode_ != Mode::kIdle) {
-        error("SB while a measurement or another mode is running (EX first)", t_s);
-        reply_status(kError);
-        break;
-      }
-      if (axes == 0) {
-        error("SB with no axis (zyxt 0 and BURST_SEL 0)", t_s);
-        reply_status(kError);
-        break;
-      }
-      if (!config_legal()) {
-        error("SB with an illegal OSR/DIG_FILT pair at HALLCONF 0xC", t_s);
-        reply_status(kError);
-        break;
-      }
-      mode_ = Mode::kBurst;
-      conv_ = capture(axes);
-      burst_start_s_ = t_s;
-      burst_first_end_s_ = t_s + conversion_time_s(axes);
-      burst_period_s_ = burst_period_s(axes);
-      burst_done_k_ = burst_read_k_ = -1;
-      reply_status(0);
-      break;
-    }
-    case 0x20:  // SW: accepted, never converts here
-      if (!want(1)) {
-        reply_status(kError);
-        break;
-      }
-      if (mode_ != Mode::kIdle) {
-        error("SW while a measurement or another mode is running", t_s);
-        reply_status(kError);
-        break;
-      }
-      mode_ = Mode::kWakeOnChange;
-      reply_status(0);
-      break;
-    case 0x30: {  // SM
-      const char* why = nullptr;
-      if (!want(1)) {
-        why = "";
-      } else if (zyxt == 0) {
-        why = "SM with no axis";
-      } else if (mode_ == Mode::kBurst || mode_ == Mode::kWakeOnChange) {
-        why = "SM in burst or wake-on-change mode";
-      } else if (sm_pending_) {
-        why = sm_converted_ ? "SM while the previous measurement was not read"
-                            : "SM while the previous measurement is still converting";
-      } else if (!config_legal()) {
-        why = "SM with an illegal OSR/DIG_FILT pair at HALLCONF 0xC";
-      }
-      if (why != nullptr) {
-        if (*why) error(why, t_s);
-        ++rejected_sm_;
-        reply_status(kError);
-        break;
-      }
-      mode_ = Mode::kSingle;
-      conv_ = capture(zyxt);
-      sm_pending_ = true;
-      sm_converted_ = false;
-      sm_start_s_ = t_s;
-      sm_end_s_ = t_s + conversion_time_s(zyxt);
-      reply_status(0);
-      break;
-    }
-    case 0x40: {  // RM
-      if (!want(1)) {
-        reply_status(kError);
-        break;
-      }
-      if (zyxt == 0) {
-        error("RM with no axis", t_s);
-        reply_status(kError);
-        break;
-      }
-      Delivery d;
-      bool ok = false;
-      if (mode_ == Mode::kBurst) {
-        if ((zyxt & conv_.zyxt) != zyxt) {
-          error("RM of an axis the burst does not convert", t_s);
-        } else if (burst_done_k_ > burst_read_k_) {
-          ok = true;
-          d.burst = true;
-          d.index = static_cast<uint64_t>(burst_done_k_);
-          d.t_start_s = burst_start_s_;
-          burst_read_k_ = burst_done_k_;
-        } else {
-          ++burst_rm_no_data_;  // polling: legitimate, not a protocol error
-        }
-      } else if (mode_ == Mode::kSingle && sm_pending_) {
-        if (!sm_converted_) {
-          ++early_rm_;
-          char buf[120];
-          std::snprintf(buf, sizeof buf, "RM %.1f us before the conversion ends", (sm_end_s_ - t_s) * 1e6);
-          error(buf, t_s);
-        } else if ((zyxt & conv_.zyxt) != zyxt) {
-          error("RM of an axis the SM did not measure", t_s);
-        } else {
-          ok = true;
-          d.t_start_s = sm_start_s_;
-        }
-      } else {
-        error("RM without a measurement", t_s);
-      }
-      if (!ok) {
-        reply_no_data(zyxt);
-        break;
-      }
-      d.t_read_s = t_s;
-      d.t_end_s = last_conversion_end_s_;
-      d.zyxt = zyxt;
-      d.osr = static_cast<uint8_t>(conv_.osr);
-      d.dig_filt = static_cast<uint8_t>(conv_.dig_filt);
-      d.field_T = last_field_T_;
-      d.words = last_words_;
-      reply_data(zyxt, d);
-      if (deliveries_.size() >= kMaxDeliveries) deliveries_.pop_front();
-      deliveries_.push_back(d);
-      ++reads_;
-      if (mode_ == Mode::kSingle) {
-        sm_pending_ = false;
-        mode_ = Mode::kIdle;
-      }
-      break;
-    }
-    case 0x50: {  // RR
-      if (!want(2) || zyxt != 0) {
-        reply_status(kError);
-        break;
-      }
-      const uint8_t r = cmd_[1] >> 2;
-      reply_status(0);
-      reply_[reply_len_++] = static_cast<uint8_t>(regs_[r & 0x3F] >> 8);
-      reply_[reply_len_++] = static_cast<uint8_t>(regs_[r & 0x3F] & 0xFF);
-      break;
-    }
-    case 0x60: {  // WR
-      if (!want(4) || zyxt != 0) {
-        reply_status(kError);
-        break;
-      }
-      const uint8_t r = cmd_[3] >> 2;
-      if (static_cast<int>(r & 0x3F) != fault_write_ignored_reg_)
-        regs_[r & 0x3F] = static_cast<uint16_t>((cmd_[1] << 8) | cmd_[2]);
-      reply_status(0);
-      break;
-    }
+    case 0x10: command_start_burst(zyxt, t_s); break;
+    case 0x20: command_start_wake_on_change(t_s); break;
+    case 0x30: command_start_single(zyxt, t_s); break;
+    case 0x40: command_read_measurement(zyxt, t_s); break;
+    case 0x50: command_read_register(zyxt, t_s); break;
+    case 0x60: command_write_register(zyxt, t_s); break;
     case 0xD0:  // HR
     case 0xE0:  // HS
-      if (!want(1) || zyxt != 0) {
-        reply_status(kError);
-        break;
-      }
-      reply_status(0);
+      reply_status(expect_length(1, t_s) && zyxt == 0 ? 0 : kError);
       break;
     default: {
       char buf[40];
-      std::snprintf(buf, sizeof buf, "unknown command 0x%02X", c);
+      std::snprintf(buf, sizeof buf, "unknown command 0x%02X", cmd_[0]);
       error(buf, t_s);
       reply_status(kError);
       break;
     }
   }
   reset_flag_ = false;  // reported once, in the reply of the command after RT
+}
+
+bool Mlx90393Model::expect_length(size_t n, double t_s) {
+  if (cmd_len_ != n || cmd_overflow_) {
+    char buf[80];
+    std::snprintf(buf, sizeof buf, "command 0x%02X with %zu bytes, expected %zu", cmd_[0], cmd_len_, n);
+    error(buf, t_s);
+    return false;
+  }
+  return true;
+}
+
+// EX: leaves burst, wake-on-change and single measurement.
+void Mlx90393Model::command_exit(uint8_t zyxt, double t_s) {
+  if (!expect_length(1, t_s) || zyxt != 0) {
+    reply_status(kError);
+    return;
+  }
+  mode_ = Mode::kIdle;
+  sm_pending_ = false;
+  reply_status(0);
+}
+
+// RT: true when the device reset (its reply and the next carry RS).
+bool Mlx90393Model::command_reset(uint8_t zyxt, double t_s) {
+  if (!expect_length(1, t_s) || zyxt != 0) {
+    reply_status(kError);
+    return false;
+  }
+  power_up(t_s + kResetTime_s);
+  reply_pending_ = true;
+  reply_status(0);
+  return true;
+}
+
+// SB: the axes of the command, or BURST_SEL when zyxt is 0.
+void Mlx90393Model::command_start_burst(uint8_t zyxt, double t_s) {
+  if (!expect_length(1, t_s)) {
+    reply_status(kError);
+    return;
+  }
+  const uint8_t axes = zyxt != 0 ? zyxt : static_cast<uint8_t>((regs_[1] >> 6) & 0x0F);
+  const char* why = nullptr;
+  if (mode_ != Mode::kIdle) {
+    why = "SB while a measurement or another mode is running (EX first)";
+  } else if (axes == 0) {
+    why = "SB with no axis (zyxt 0 and BURST_SEL 0)";
+  } else if (!config_legal()) {
+    why = "SB with an illegal OSR/DIG_FILT pair at HALLCONF 0xC";
+  }
+  if (why != nullptr) {
+    error(why, t_s);
+    reply_status(kError);
+    return;
+  }
+  mode_ = Mode::kBurst;
+  conv_ = capture(axes);
+  burst_start_s_ = t_s;
+  burst_first_end_s_ = t_s + conversion_time_s(axes);
+  burst_period_s_ = burst_period_s(axes);
+  burst_done_k_ = burst_read_k_ = -1;
+  reply_status(0);
+}
+
+// SW: accepted, never converts here.
+void Mlx90393Model::command_start_wake_on_change(double t_s) {
+  if (!expect_length(1, t_s)) {
+    reply_status(kError);
+    return;
+  }
+  if (mode_ != Mode::kIdle) {
+    error("SW while a measurement or another mode is running", t_s);
+    reply_status(kError);
+    return;
+  }
+  mode_ = Mode::kWakeOnChange;
+  reply_status(0);
+}
+
+// SM: one conversion of zyxt with the settings in force now.
+void Mlx90393Model::command_start_single(uint8_t zyxt, double t_s) {
+  const char* why = nullptr;
+  if (!expect_length(1, t_s)) {
+    why = "";  // already reported
+  } else if (zyxt == 0) {
+    why = "SM with no axis";
+  } else if (mode_ == Mode::kBurst || mode_ == Mode::kWakeOnChange) {
+    why = "SM in burst or wake-on-change mode";
+  } else if (sm_pending_) {
+    why = sm_converted_ ? "SM while the previous measurement was not read"
+                        : "SM while the previous measurement is still converting";
+  } else if (!config_legal()) {
+    why = "SM with an illegal OSR/DIG_FILT pair at HALLCONF 0xC";
+  }
+  if (why != nullptr) {
+    if (*why) error(why, t_s);
+    ++rejected_sm_;
+    reply_status(kError);
+    return;
+  }
+  mode_ = Mode::kSingle;
+  conv_ = capture(zyxt);
+  sm_pending_ = true;
+  sm_converted_ = false;
+  sm_start_s_ = t_s;
+  sm_end_s_ = t_s + conversion_time_s(zyxt);
+  reply_status(0);
+}
+
+// Whether an RM of zyxt finds a conversion to deliver; fills what the mode
+// knows of it (burst index, start time).
+bool Mlx90393Model::measurement_ready(uint8_t zyxt, double t_s, Delivery* d) {
+  if (mode_ == Mode::kBurst) {
+    if ((zyxt & conv_.zyxt) != zyxt) {
+      error("RM of an axis the burst does not convert", t_s);
+      return false;
+    }
+    if (burst_done_k_ <= burst_read_k_) {
+      ++burst_rm_no_data_;  // polling: legitimate, not a protocol error
+      return false;
+    }
+    d->burst = true;
+    d->index = static_cast<uint64_t>(burst_done_k_);
+    d->t_start_s = burst_start_s_;
+    burst_read_k_ = burst_done_k_;
+    return true;
+  }
+  if (mode_ != Mode::kSingle || !sm_pending_) {
+    error("RM without a measurement", t_s);
+    return false;
+  }
+  if (!sm_converted_) {
+    ++early_rm_;
+    char buf[120];
+    std::snprintf(buf, sizeof buf, "RM %.1f us before the conversion ends", (sm_end_s_ - t_s) * 1e6);
+    error(buf, t_s);
+    return false;
+  }
+  if ((zyxt & conv_.zyxt) != zyxt) {
+    error("RM of an axis the SM did not measure", t_s);
+    return false;
+  }
+  d->t_start_s = sm_start_s_;
+  return true;
+}
+
+// RM: the newest conversion (burst) or the single measurement's, once.
+void Mlx90393Model::command_read_measurement(uint8_t zyxt, double t_s) {
+  if (!expect_length(1, t_s)) {
+    reply_status(kError);
+    return;
+  }
+  if (zyxt == 0) {
+    error("RM with no axis", t_s);
+    reply_status(kError);
+    return;
+  }
+  Delivery d;
+  if (!measurement_ready(zyxt, t_s, &d)) {
+    reply_no_data(zyxt);
+    return;
+  }
+  d.t_read_s = t_s;
+  d.t_end_s = last_conversion_end_s_;
+  d.zyxt = zyxt;
+  d.osr = static_cast<uint8_t>(conv_.osr);
+  d.dig_filt = static_cast<uint8_t>(conv_.dig_filt);
+  d.field_T = last_field_T_;
+  d.words = last_words_;
+  reply_data(zyxt, d);
+  if (deliveries_.size() >= kMaxDeliveries) deliveries_.pop_front();
+  deliveries_.push_back(d);
+  ++reads_;
+  if (mode_ == Mode::kSingle) {
+    sm_pending_ = false;
+    mode_ = Mode::kIdle;
+  }
+}
+
+// RR: register cmd_[1] >> 2.
+void Mlx90393Model::command_read_register(uint8_t zyxt, double t_s) {
+  if (!expect_length(2, t_s) || zyxt != 0) {
+    reply_status(kError);
+    return;
+  }
+  const uint8_t r = cmd_[1] >> 2;
+  reply_status(0);
+  reply_[reply_len_++] = static_cast<uint8_t>(regs_[r & 0x3F] >> 8);
+  reply_[reply_len_++] = static_cast<uint8_t>(regs_[r & 0x3F] & 0xFF);
+}
+
+// WR: cmd_[1..2] into register cmd_[3] >> 2 (unless that write is faulted).
+void Mlx90393Model::command_write_register(uint8_t zyxt, double t_s) {
+  if (!expect_length(4, t_s) || zyxt != 0) {
+    reply_status(kError);
+    return;
+  }
+  const uint8_t r = cmd_[3] >> 2;
+  if (static_cast<int>(r & 0x3F) != fault_write_ignored_reg_)
+    regs_[r & 0x3F] = static_cast<uint16_t>((cmd_[1] << 8) | cmd_[2]);
+  reply_status(0);
 }
 
 }  // namespace ballchain::sim

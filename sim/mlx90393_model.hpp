@@ -168,6 +168,17 @@ class Mlx90393Model {
   };
   void power_up(double t_s);
   void execute(double t_s);
+  /// One method per command of execute(); each sets the reply.
+  bool expect_length(size_t n, double t_s);
+  void command_exit(uint8_t zyxt, double t_s);
+  bool command_reset(uint8_t zyxt, double t_s);
+  void command_start_burst(uint8_t zyxt, double t_s);
+  void command_start_wake_on_change(double t_s);
+  void command_start_single(uint8_t zyxt, double t_s);
+  bool measurement_ready(uint8_t zyxt, double t_s, Delivery* d);
+  void command_read_measurement(uint8_t zyxt, double t_s);
+  void command_read_register(uint8_t zyxt, double t_s);
+  void command_write_register(uint8_t zyxt, double t_s);
   void error(const std::string& what, double t_s);
   void reply_status(uint8_t extra);
   void reply_no_data(uint8_t zyxt);

@@ -29,16 +29,24 @@ function(ballchain_test name)
   endif()
 endfunction()
 
-ballchain_test(test_dipole)
-ballchain_test(test_chain_kinematics)
-ballchain_test(test_field_model)
-ballchain_test(test_setup)
-ballchain_test(test_estimator_options)
-ballchain_test(test_field_csv)
-ballchain_test(test_shape_estimator)
-ballchain_test(test_estimator_no_malloc)
-ballchain_test(test_shape_filter)
-ballchain_test(test_shape_filter_no_malloc)
+# The model suites (label "model"): scripts/test.sh also runs them in Debug
+# (the debug presets build and run just these).
+ballchain_test(test_dipole LABELS model)
+ballchain_test(test_chain_kinematics LABELS model)
+ballchain_test(test_field_model LABELS model)
+ballchain_test(test_setup LABELS model)
+ballchain_test(test_estimator_options LABELS model)
+ballchain_test(test_field_csv LABELS model)
+ballchain_test(test_shape_estimator LABELS model)
+ballchain_test(test_estimator_no_malloc LABELS model)
+ballchain_test(test_shape_filter LABELS model)
+ballchain_test(test_shape_filter_no_malloc LABELS model)
+# The allocation counter replaces operator new and malloc for the whole
+# program: linked into these two only.
+foreach(t test_estimator_no_malloc test_shape_filter_no_malloc)
+  target_sources(${t} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/allocation_counter.cpp)
+  target_include_directories(${t} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+endforeach()
 if(TARGET ballchain_analyze)
   ballchain_test(test_analyze_cli CLI)
   ballchain_test(test_analyze_filter_cli CLI)
@@ -48,13 +56,15 @@ endif()
 add_test(NAME layering COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
          -P ${PROJECT_SOURCE_DIR}/cmake/check_layers.cmake)
 
-# An outside project finds the installed package and links ballchain::core.
+# An outside project finds the installed package: every component, the
+# pkg-config files and the README's example (test/install_consumer/run.cmake).
 add_test(NAME install_and_consume
   COMMAND ${CMAKE_COMMAND}
     -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
     -DBUILD_DIR=${PROJECT_BINARY_DIR}
     -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/install_consumer
     -DGENERATOR=${CMAKE_GENERATOR}
+    -DWITH_LCM=$<IF:$<TARGET_EXISTS:ballchain_lcm>,ON,OFF>
     -P ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer/run.cmake)
 set_tests_properties(install_and_consume PROPERTIES LABELS "install" TIMEOUT 600)
 
@@ -62,5 +72,16 @@ set_tests_properties(install_and_consume PROPERTIES LABELS "install" TIMEOUT 600
 foreach(sub wire sim io server fuzz analysis)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
+  endif()
+endforeach()
+
+# Every program answers --version alone, "NAME VERSION" and exit 0
+# (apps/common); the LCM and simavr programs only where they are built.
+foreach(program ballchain_analyze ballchain_sim ballchain_server ballchain_monitor ballchain_simavr_board)
+  if(TARGET ${program})
+    add_test(NAME version_${program}
+      COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:${program}> "-DEXPECTED=${program} ${PROJECT_VERSION}"
+              -P ${CMAKE_CURRENT_SOURCE_DIR}/check_version.cmake)
+    set_tests_properties(version_${program} PROPERTIES LABELS "version")
   endif()
 endforeach()

@@ -84,7 +84,7 @@ TEST(AnalyzeCli, EstimateReadsTheFieldCsv) {
   std::vector<FieldSample> samples;
   for (int k = 0; k <= 6; ++k) {
     const double phi = 90.0 * (k % 3), psi = 30.0 * k;
-    samples.push_back({phi, psi, model.field_T(gamma_from_phi_psi(phi * kPi / 180, psi * kPi / 180)), 0, {}});
+    samples.push_back({phi, psi, model.field_T(gamma_from_phi_psi(phi * kRadPerDeg, psi * kRadPerDeg)), 0, {}});
   }
   samples.push_back({std::nullopt, std::nullopt, samples[3].field_T, 0, {}});
   const std::string path = ballchain::testing::temp_path("estimate_input.csv");

@@ -47,8 +47,8 @@ std::string write_sweep(const std::string& name, bool with_time) {
     s.field_T = model.field_T(truth_gamma(t));
     for (Eigen::Index i = 0; i < s.field_T.size(); ++i)
       s.field_T[i] += (i % 3 == 2 ? noise.sigma_z_T : noise.sigma_xy_T) * n01(rng);
-    s.phi_deg = phi_from_gamma(truth_gamma(t)) * 180.0 / kPi;
-    s.psi_deg = kPsi * 180.0 / kPi;
+    s.phi_deg = phi_from_gamma(truth_gamma(t)) * kDegPerRad;
+    s.psi_deg = kPsi * kDegPerRad;
     if (with_time) s.t_s = t;
     samples.push_back(s);
   }

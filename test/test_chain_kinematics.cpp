@@ -39,7 +39,7 @@ TEST(ChainKinematics, HalfCircleAtPsi180MatchesChordGeometry) {
   const double d = 0.00635;
   const double radius = d / (2.0 * std::sin(kPi / (2.0 * n)));
   for (double phi_deg : {0.0, 90.0, -135.0}) {
-    const double phi = phi_deg * kPi / 180.0;
+    const double phi = phi_deg * kRadPerDeg;
     const Eigen::Vector2d gamma = gamma_from_phi_psi(phi, kPi);
     const Eigen::Matrix3Xd balls = model.ball_positions_m(gamma);
     const Eigen::Vector3d p0 = setup.world_T_base.translation();

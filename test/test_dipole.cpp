@@ -94,10 +94,14 @@ TEST(Dipole, JacobiansMatchJetAutodiff) {
         EXPECT_NEAR(J_B_m(i, k), B_jet[i].v[3 + k], 1e-12 * J_B_m.norm());
       }
     }
-    // The matrix-free directional form used by the chain model.
-    const Eigen::Vector3d dr(u(rng), u(rng), u(rng)), dm(u(rng), u(rng), u(rng));
-    const Eigen::Vector3d dB = kMu0Over4Pi * dipole_directional_unscaled(dipole_terms(r, m), r, m, dr, dm);
-    EXPECT_LT((dB - (J_B_r * dr + J_B_m * dm)).norm(), 1e-13 * (J_B_r * dr + J_B_m * dm).norm());
+    // The kernel as the chain model calls it: two perturbation columns at
+    // once, row-major, accumulated onto what is already there.
+    using Cols = Eigen::Matrix<double, 3, 2, Eigen::RowMajor>;
+    const Cols V = Cols::Random(), W = Cols::Random(), before = Cols::Random();
+    Cols dB = before;
+    add_dipole_jacobian_unscaled(dipole_terms(r, m), r, m, V, W, dB);
+    const Cols expected = J_B_r * V + J_B_m * W;
+    EXPECT_LT((kMu0Over4Pi * (dB - before) - expected).norm(), 1e-13 * expected.norm());
   }
 }
 

@@ -4,7 +4,6 @@
 // sections 4 and 7). No region gains by default: on an identified model they
 // make held-out tip error worse (docs/accuracy.md).
 
-#include <iostream>
 #include <set>
 #include <sstream>
 
@@ -17,19 +16,122 @@
 #include "output.hpp"
 
 namespace ballchain::analyze {
+namespace {
+
+struct CalibrateOptions {
+  CommonOptions common;
+  std::string data_path;
+  std::string out_path;
+  std::vector<std::string> fit{"moment", "offsets", "base_position", "base_orientation"};
+  bool region_gains = false;
+  bool per_ball = false;
+  double huber_uT = 12.0;
+  double gain_floor_uT = 0.1;
+};
+
+// The field CSV's rows as frames at known shapes; every row must be labelled.
+std::vector<LabelledFrame> labelled_frames(const std::vector<FieldSample>& samples, const std::string& path) {
+  std::vector<LabelledFrame> frames;
+  for (const FieldSample& sample : samples) {
+    const std::string line = "line " + std::to_string(sample.line) + ": ";
+    if (!sample.labelled()) {
+      throw InputError(path, line + "not labelled; calibrate needs phi_deg and psi_deg of every frame");
+    }
+    const double psi = *sample.psi_deg;
+    if (psi < 0.0 || psi > 180.0) {
+      std::ostringstream what;
+      what << line << "psi_deg " << psi << " outside [0, 180]";
+      throw InputError(path, what.str());
+    }
+    frames.push_back({gamma_from_phi_psi(*sample.phi_deg * kRadPerDeg, psi * kRadPerDeg), sample.field_T});
+  }
+  return frames;
+}
+
+IdentifyOptions identify_options(const CalibrateOptions& o, const std::set<std::string>& fit) {
+  IdentifyOptions id;
+  id.moment = fit.count("moment") > 0;
+  id.per_ball_moment = o.per_ball;
+  id.offsets = fit.count("offsets") > 0;
+  id.base_position = fit.count("base_position") > 0;
+  id.base_orientation = fit.count("base_orientation") > 0;
+  id.sensor_position = fit.count("sensor_position") > 0;
+  id.sensor_orientation = fit.count("sensor_orientation") > 0;
+  id.huber_T = o.huber_uT * 1e-6;
+  return id;
+}
+
+// The calibrated setup and the report: a record per identified parameter
+// and a summary.
+struct Calibration {
+  Setup setup;
+  std::vector<nlohmann::ordered_json> records;
+  nlohmann::ordered_json summary;
+};
+
+// Identification (when anything is fitted), then region gains (when asked
+// for). A CalibrationError is bad input: it names the data file.
+Calibration calibrate(const Setup& setup, const std::vector<LabelledFrame>& frames, const CalibrateOptions& o) {
+  const std::set<std::string> fit(o.fit.begin(), o.fit.end());
+  const IdentifyOptions id = identify_options(o, fit);
+  const bool identify =
+      id.moment || id.offsets || id.base_position || id.base_orientation || id.sensor_position || id.sensor_orientation;
+  Calibration c{setup, {}, {}};
+  c.summary["frames"] = frames.size();
+  c.summary["shapes"] = count_distinct_shapes(frames);
+  try {
+    if (identify) {
+      const IdentifyResult result = identify_model(setup, frames, id);
+      c.setup = result.setup;
+      for (const IdentifiedParameter& p : result.parameters) {
+        nlohmann::ordered_json r;
+        r["parameter"] = p.name;
+        r["unit"] = p.unit;
+        r["initial"] = p.initial;
+        r["value"] = p.value;
+        r["std"] = p.std;
+        c.records.push_back(r);
+      }
+      c.summary["residual_rms_before_T"] = result.rms_before_T;
+      c.summary["residual_rms_after_T"] = result.rms_after_T;
+      c.summary["iterations"] = result.iterations;
+    } else if (frames.empty()) {
+      throw CalibrationError("no labelled frames");
+    }
+    if (fit.count("gains") > 0 || o.region_gains) {
+      RegionGainOptions g;
+      g.floor_T = o.gain_floor_uT * 1e-6;
+      c.setup.region_gains = compute_region_gains(c.setup, frames, g);
+      c.summary["region_gains"] = c.setup.region_gains.size();
+    } else {
+      c.setup.region_gains.clear();
+    }
+  } catch (const CalibrationError& e) {
+    throw InputError(o.data_path, e.what());
+  }
+  return c;
+}
+
+void write_report(Calibration& c, bool csv, RecordWriter& out) {
+  if (csv) {
+    // One CSV header: the summary's residuals repeat on every row.
+    if (c.records.empty()) c.records.emplace_back();
+    for (nlohmann::ordered_json& r : c.records) {
+      for (const char* key : {"frames", "shapes", "residual_rms_before_T", "residual_rms_after_T"}) {
+        if (c.summary.contains(key)) r[key] = c.summary[key];
+      }
+      out.write(r);
+    }
+  } else {
+    for (const nlohmann::ordered_json& r : c.records) out.write(r);
+    out.write(c.summary);
+  }
+}
+
+}  // namespace
 
 void add_calibrate_command(CLI::App& app, Runner& run) {
-  struct Options {
-    CommonOptions common;
-    std::string data_path;
-    std::string out_path;
-    std::vector<std::string> fit{"moment", "offsets", "base_position", "base_orientation"};
-    bool region_gains = false;
-    bool per_ball = false;
-    double huber_uT = 12.0;
-    double gain_floor_uT = 0.1;
-  };
-  auto options = std::make_shared<Options>();
+  auto options = std::make_shared<CalibrateOptions>();
   CLI::App* sub = app.add_subcommand(
       "calibrate",
       "Model identification (moment, offsets, base pose) from labelled frames; --region-gains adds the paper's gains");
@@ -54,98 +156,16 @@ void add_calibrate_command(CLI::App& app, Runner& run) {
   sub->add_option("--gain-floor-uT", options->gain_floor_uT, "Region gains: e_M is floored at this")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  sub->callback([options, &run] {
-    run = [options] {
-      const Setup setup = load_setup(options->common.setup_path);
-      const std::vector<FieldSample> samples = read_field_csv(options->data_path, setup.num_sensors());
-      std::vector<LabelledFrame> frames;
-      for (const FieldSample& sample : samples) {
-        if (!sample.labelled()) {
-          std::cerr << "ballchain_analyze: " << options->data_path << ": line " << sample.line
-                    << ": not labelled; calibrate needs phi_deg and psi_deg of every frame\n";
-          return 2;
-        }
-        const double psi = *sample.psi_deg;
-        if (psi < 0.0 || psi > 180.0) {
-          std::cerr << "ballchain_analyze: " << options->data_path << ": line " << sample.line << ": psi_deg " << psi
-                    << " outside [0, 180]\n";
-          return 2;
-        }
-        frames.push_back({gamma_from_phi_psi(*sample.phi_deg * kPi / 180.0, psi * kPi / 180.0), sample.field_T});
-      }
-      const std::set<std::string> fit(options->fit.begin(), options->fit.end());
-      IdentifyOptions id;
-      id.moment = fit.count("moment") > 0;
-      id.per_ball_moment = options->per_ball;
-      id.offsets = fit.count("offsets") > 0;
-      id.base_position = fit.count("base_position") > 0;
-      id.base_orientation = fit.count("base_orientation") > 0;
-      id.sensor_position = fit.count("sensor_position") > 0;
-      id.sensor_orientation = fit.count("sensor_orientation") > 0;
-      id.huber_T = options->huber_uT * 1e-6;
-      const bool identify = id.moment || id.offsets || id.base_position || id.base_orientation || id.sensor_position ||
-                            id.sensor_orientation;
-      Setup out = setup;
-      // Records are kept until the setup file is written: a failed run
-      // prints nothing on stdout.
-      std::vector<nlohmann::ordered_json> records;
-      nlohmann::ordered_json summary;
-      summary["frames"] = frames.size();
-      summary["shapes"] = count_distinct_shapes(frames);
-      try {
-        if (identify) {
-          const IdentifyResult result = identify_model(setup, frames, id);
-          out = result.setup;
-          for (const IdentifiedParameter& p : result.parameters) {
-            nlohmann::ordered_json r;
-            r["parameter"] = p.name;
-            r["unit"] = p.unit;
-            r["initial"] = p.initial;
-            r["value"] = p.value;
-            r["std"] = p.std;
-            records.push_back(r);
-          }
-          summary["residual_rms_before_T"] = result.rms_before_T;
-          summary["residual_rms_after_T"] = result.rms_after_T;
-          summary["iterations"] = result.iterations;
-        } else if (frames.empty()) {
-          throw CalibrationError("no labelled frames");
-        }
-        if (fit.count("gains") > 0 || options->region_gains) {
-          RegionGainOptions g;
-          g.floor_T = options->gain_floor_uT * 1e-6;
-          out.region_gains = compute_region_gains(out, frames, g);
-          summary["region_gains"] = out.region_gains.size();
-        } else {
-          out.region_gains.clear();
-        }
-      } catch (const CalibrationError& e) {
-        std::cerr << "ballchain_analyze: " << options->data_path << ": " << e.what() << "\n";
-        return 2;
-      }
-      try {
-        write_calibrated_setup(out, options->out_path);
-      } catch (const FileWriteError& e) {
-        std::cerr << "ballchain_analyze: " << e.what() << "\n";
-        return 1;  // a runtime failure: the input was fine
-      }
-      summary["out"] = options->out_path;
-      RecordWriter writer(std::cout, options->common.csv);
-      if (options->common.csv) {
-        // One CSV header: the summary's residuals repeat on every row.
-        if (records.empty()) records.emplace_back();
-        for (nlohmann::ordered_json& r : records) {
-          for (const char* key : {"frames", "shapes", "residual_rms_before_T", "residual_rms_after_T"}) {
-            if (summary.contains(key)) r[key] = summary[key];
-          }
-          writer.write(r);
-        }
-      } else {
-        for (const nlohmann::ordered_json& r : records) writer.write(r);
-        writer.write(summary);
-      }
-      return 0;
-    };
+  set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& out) {
+    const std::vector<LabelledFrame> frames =
+        labelled_frames(read_field_csv(options->data_path, setup.num_sensors()), options->data_path);
+    // The report waits until the setup file is written: a failed run prints
+    // nothing on stdout. FileWriteError: exit 1, the input was fine.
+    Calibration c = calibrate(setup, frames, *options);
+    write_calibrated_setup(c.setup, options->out_path);
+    c.summary["out"] = options->out_path;
+    write_report(c, options->common.csv, out);
+    return 0;
   });
 }
 

@@ -18,8 +18,8 @@ namespace ballchain::analyze {
 nlohmann::ordered_json estimate_to_json(const ShapeEstimate& e) {
   nlohmann::ordered_json record;
   record["gamma"] = to_json(e.gamma);
-  record["phi_deg"] = e.phi_rad * 180.0 / kPi;
-  record["psi_deg"] = e.psi_rad * 180.0 / kPi;
+  record["phi_deg"] = e.phi_rad * kDegPerRad;
+  record["psi_deg"] = e.psi_rad * kDegPerRad;
   record["tip_m"] = to_json(e.tip_m);
   record["status"] = to_string(e.status);
   record["lost_track_recovered"] = e.lost_track_recovered;
@@ -72,50 +72,46 @@ void add_estimate_command(CLI::App& app, Runner& run) {
   filter->excludes(smooth);
   sub->add_option("--rate-hz", options->rate_hz, "Frame rate for --filter/--smooth when the CSV has no t_s column")
       ->check(CLI::PositiveNumber);
-  sub->callback([options, &run] {
-    run = [options] {
-      const Setup setup = load_setup(options->common.setup_path);
-      const std::vector<FieldSample> samples =
-          options->data_path == "-" ? read_field_csv(std::cin, "stdin", setup.num_sensors())
-                                    : read_field_csv(options->data_path, setup.num_sensors());
-      const FieldModel model(rig_model(setup));
-      RecordWriter writer(std::cout, options->common.csv);
-      auto write_row = [&](std::size_t row, nlohmann::ordered_json record, const Eigen::Vector3d& tip_m) {
-        nlohmann::ordered_json out;
-        out["row"] = row;
-        if (samples[row].t_s) out["t_s"] = *samples[row].t_s;
-        out.update(record);
-        if (samples[row].labelled()) {
-          const Eigen::Vector2d truth =
-              gamma_from_phi_psi(*samples[row].phi_deg * kPi / 180.0, *samples[row].psi_deg * kPi / 180.0);
-          out["tip_error_m"] = (tip_m - model.tip_m(truth)).norm();
-        }
-        writer.write(out);
-      };
-      if (options->filter || options->smooth) {
-        const std::vector<double> t = sample_times(samples, options->rate_hz);
-        std::vector<Eigen::VectorXd> q(samples.size());
-        for (std::size_t row = 0; row < samples.size(); ++row) q[row] = samples[row].field_T;
-        if (options->smooth) {
-          const std::vector<FilterEstimate> rows = filter_and_smooth<>(rig_model(setup), q, t);
-          for (std::size_t row = 0; row < rows.size(); ++row) write_row(row, filter_to_json(rows[row]), rows[row].shape.tip_m);
-          return 0;
-        }
-        ShapeFilter<> filter(rig_model(setup));  // --filter: forward only, each row as it comes
-        for (std::size_t row = 0; row < samples.size(); ++row) {
-          const FilterEstimate f = filter.update(q[row], t[row]);
-          write_row(row, filter_to_json(f), f.shape.tip_m);
-        }
+  set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& writer) {
+    const std::vector<FieldSample> samples =
+        options->data_path == "-" ? read_field_csv(std::cin, "stdin", setup.num_sensors())
+                                  : read_field_csv(options->data_path, setup.num_sensors());
+    const FieldModel model(rig_model(setup));
+    auto write_row = [&](std::size_t row, nlohmann::ordered_json record, const Eigen::Vector3d& tip_m) {
+      nlohmann::ordered_json out;
+      out["row"] = row;
+      if (samples[row].t_s) out["t_s"] = *samples[row].t_s;
+      out.update(record);
+      if (samples[row].labelled()) {
+        const Eigen::Vector2d truth =
+            gamma_from_phi_psi(*samples[row].phi_deg * kRadPerDeg, *samples[row].psi_deg * kRadPerDeg);
+        out["tip_error_m"] = (tip_m - model.tip_m(truth)).norm();
+      }
+      writer.write(out);
+    };
+    if (options->filter || options->smooth) {
+      const std::vector<double> t = sample_times(samples, options->rate_hz);
+      std::vector<Eigen::VectorXd> q(samples.size());
+      for (std::size_t row = 0; row < samples.size(); ++row) q[row] = samples[row].field_T;
+      if (options->smooth) {
+        const std::vector<FilterEstimate> rows = filter_and_smooth<>(rig_model(setup), q, t);
+        for (std::size_t row = 0; row < rows.size(); ++row) write_row(row, filter_to_json(rows[row]), rows[row].shape.tip_m);
         return 0;
       }
-      ShapeEstimator<> estimator(rig_model(setup));
+      ShapeFilter<> filter(rig_model(setup));  // --filter: forward only, each row as it comes
       for (std::size_t row = 0; row < samples.size(); ++row) {
-        const FieldSample& sample = samples[row];
-        const ShapeEstimate e = options->track ? estimator.track(sample.field_T) : estimator.estimate(sample.field_T);
-        write_row(row, estimate_to_json(e), e.tip_m);
+        const FilterEstimate f = filter.update(q[row], t[row]);
+        write_row(row, filter_to_json(f), f.shape.tip_m);
       }
       return 0;
-    };
+    }
+    ShapeEstimator<> estimator(rig_model(setup));
+    for (std::size_t row = 0; row < samples.size(); ++row) {
+      const FieldSample& sample = samples[row];
+      const ShapeEstimate e = options->track ? estimator.track(sample.field_T) : estimator.estimate(sample.field_T);
+      write_row(row, estimate_to_json(e), e.tip_m);
+    }
+    return 0;
   });
 }
 

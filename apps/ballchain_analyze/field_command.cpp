@@ -25,22 +25,19 @@ void add_field_command(CLI::App& app, Runner& run) {
       ->required()
       ->check(CLI::Range(0.0, 180.0));
   sub->add_flag("--jacobian", options->jacobian, "Also print dq/dgamma (rows in q order)");
-  sub->callback([options, &run] {
-    run = [options] {
-      const Setup setup = load_setup(options->common.setup_path);
-      const FieldModel model(rig_model(setup));
-      const Eigen::Vector2d gamma = gamma_from_phi_psi(options->phi_deg * kPi / 180.0, options->psi_deg * kPi / 180.0);
-      Eigen::MatrixX2d J;
-      const Eigen::VectorXd q = model.field_T(gamma, options->jacobian ? &J : nullptr);
-      nlohmann::ordered_json record;
-      record["gamma"] = to_json(gamma);
-      record["field_T"] = to_json_columns(Eigen::Map<const Eigen::MatrixXd>(q.data(), 3, model.num_sensors()));
-      record["tip_m"] = to_json(model.tip_m(gamma));
-      record["ball_m"] = to_json_columns(model.ball_positions_m(gamma));
-      if (options->jacobian) record["jacobian"] = to_json_rows(J);
-      RecordWriter(std::cout, options->common.csv).write(record);
-      return 0;
-    };
+  set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& out) {
+    const FieldModel model(rig_model(setup));
+    const Eigen::Vector2d gamma = gamma_from_phi_psi(options->phi_deg * kRadPerDeg, options->psi_deg * kRadPerDeg);
+    Eigen::MatrixX2d J;
+    const Eigen::VectorXd q = model.field_T(gamma, options->jacobian ? &J : nullptr);
+    nlohmann::ordered_json record;
+    record["gamma"] = to_json(gamma);
+    record["field_T"] = to_json_columns(Eigen::Map<const Eigen::MatrixXd>(q.data(), 3, model.num_sensors()));
+    record["tip_m"] = to_json(model.tip_m(gamma));
+    record["ball_m"] = to_json_columns(model.ball_positions_m(gamma));
+    if (options->jacobian) record["jacobian"] = to_json_rows(J);
+    out.write(record);
+    return 0;
   });
 }
 

@@ -2,22 +2,28 @@
 // calibration from the command line. Contract: docs/design.md section 7.
 
 #include <CLI/CLI.hpp>
-#include <exception>
-#include <iostream>
 #include <string>
 
-#include "ballchain/field_csv.hpp"
-#include "ballchain/setup.hpp"
+#include "app_support.hpp"
 #include "commands.hpp"
 
-namespace ballchain::analyze {
+namespace {
 
-void add_common_options(CLI::App& sub, CommonOptions& common) {
-  sub.add_option("--setup", common.setup_path, "Setup file (YAML), e.g. calib/paper_config_I.yaml")->required();
-  sub.add_flag("--csv", common.csv, "CSV instead of JSON lines");
+// CLI11 reports an unknown first word as a missing subcommand; name it.
+std::string describe_unknown_subcommand(const CLI::App& app, int argc, char** argv) {
+  std::string known;
+  bool first_word_known = false;
+  for (const CLI::App* sub : app.get_subcommands({})) {
+    known += (known.empty() ? "" : ", ") + sub->get_name();
+    first_word_known |= argc > 1 && sub->get_name() == argv[1];
+  }
+  if (argc > 1 && argv[1][0] != '-' && !first_word_known) {
+    return std::string("unknown subcommand '") + argv[1] + "' (one of: " + known + ")";
+  }
+  return "";  // the default line
 }
 
-}  // namespace ballchain::analyze
+}  // namespace
 
 int main(int argc, char** argv) {
   using namespace ballchain::analyze;
@@ -32,37 +38,9 @@ int main(int argc, char** argv) {
   add_tare_command(app, run);
   add_calibrate_command(app, run);
   add_settings_command(app, run);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::CallForHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::CallForAllHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::ParseError& e) {
-    // CLI11 reports an unknown first word as a missing subcommand; name it.
-    std::string known;
-    bool first_word_known = false;
-    for (const CLI::App* sub : app.get_subcommands({})) {
-      known += (known.empty() ? "" : ", ") + sub->get_name();
-      first_word_known |= argc > 1 && sub->get_name() == argv[1];
-    }
-    if (argc > 1 && argv[1][0] != '-' && !first_word_known) {
-      std::cerr << "ballchain_analyze: unknown subcommand '" << argv[1] << "' (one of: " << known << ")\n";
-    } else {
-      std::cerr << "ballchain_analyze: " << e.what() << " (see --help)\n";
-    }
-    return 2;
-  }
-  try {
-    return run();
-  } catch (const ballchain::SetupError& e) {
-    std::cerr << "ballchain_analyze: " << e.what() << "\n";
-    return 2;
-  } catch (const ballchain::FieldCsvError& e) {
-    std::cerr << "ballchain_analyze: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    std::cerr << "ballchain_analyze: " << e.what() << "\n";
-    return 1;
-  }
+  const int code = ballchain::app::parse_command_line(
+      app, argc, argv, "ballchain_analyze",
+      [&](const CLI::ParseError&) { return describe_unknown_subcommand(app, argc, argv); });
+  if (code != ballchain::app::kContinue) return code;
+  return run();
 }

@@ -26,21 +26,17 @@ void add_observability_command(CLI::App& app, Runner& run) {
   sub->add_option("--psi-step-deg", options->psi_step_deg, "Grid step of psi, degrees")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  sub->callback([options, &run] {
-    run = [options] {
-      const Setup setup = load_setup(options->common.setup_path);
-      const std::vector<ObservabilityPoint> grid =
-          observability_grid(setup, options->phi_step_deg, options->psi_step_deg);
-      RecordWriter writer(std::cout, options->common.csv);
-      for (const ObservabilityPoint& p : grid) {
-        nlohmann::ordered_json record;
-        record["phi_deg"] = p.phi_deg;
-        record["psi_deg"] = p.psi_deg;
-        record["chi_pct"] = p.chi_pct;
-        writer.write(record);
-      }
-      return 0;
-    };
+  set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& out) {
+    const std::vector<ObservabilityPoint> grid =
+        observability_grid(setup, options->phi_step_deg, options->psi_step_deg);
+    for (const ObservabilityPoint& p : grid) {
+      nlohmann::ordered_json record;
+      record["phi_deg"] = p.phi_deg;
+      record["psi_deg"] = p.psi_deg;
+      record["chi_pct"] = p.chi_pct;
+      out.write(record);
+    }
+    return 0;
   });
 }
 

@@ -38,33 +38,29 @@ void add_sensitivity_command(CLI::App& app, Runner& run) {
       ->check(CLI::IsMember({"norm", "channel"}))
       ->capture_default_str();
   sub->add_flag("--quiet", options->quiet, "No progress on stderr");
-  sub->callback([options, &run] {
-    run = [options] {
-      const Setup setup = load_setup(options->common.setup_path);
-      SensitivityOptions s;
-      s.noise_pct = options->noise_pct;
-      s.samples = options->samples;
-      s.seed = options->seed;
-      s.reference = options->reference == "channel" ? NoiseReference::kChannel : NoiseReference::kFieldNorm;
-      if (!options->quiet) {
-        s.progress = [](int done, int total) {
-          std::cerr << "\rsensitivity: " << done << "/" << total << " configurations" << (done == total ? "\n" : "")
-                    << std::flush;
-        };
-      }
-      const std::vector<SensitivityRow> rows = sensitivity_analysis(setup, s);
-      RecordWriter writer(std::cout, options->common.csv);
-      for (const SensitivityRow& r : rows) {
-        nlohmann::ordered_json record;
-        record["phi_deg"] = r.phi_deg;
-        record["psi_deg"] = r.psi_deg;
-        record["noise_pct"] = r.noise_pct;
-        record["max_tip_error_pct"] = r.max_tip_error_pct;
-        record["mean_tip_error_pct"] = r.mean_tip_error_pct;
-        writer.write(record);
-      }
-      return 0;
-    };
+  set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& out) {
+    SensitivityOptions s;
+    s.noise_pct = options->noise_pct;
+    s.samples = options->samples;
+    s.seed = options->seed;
+    s.reference = options->reference == "channel" ? NoiseReference::kChannel : NoiseReference::kFieldNorm;
+    if (!options->quiet) {
+      s.progress = [](int done, int total) {
+        std::cerr << "\rsensitivity: " << done << "/" << total << " configurations" << (done == total ? "\n" : "")
+                  << std::flush;
+      };
+    }
+    const std::vector<SensitivityRow> rows = sensitivity_analysis(setup, s);
+    for (const SensitivityRow& r : rows) {
+      nlohmann::ordered_json record;
+      record["phi_deg"] = r.phi_deg;
+      record["psi_deg"] = r.psi_deg;
+      record["noise_pct"] = r.noise_pct;
+      record["max_tip_error_pct"] = r.max_tip_error_pct;
+      record["mean_tip_error_pct"] = r.mean_tip_error_pct;
+      out.write(record);
+    }
+    return 0;
   });
 }
 

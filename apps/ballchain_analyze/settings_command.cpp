@@ -38,57 +38,53 @@ void add_settings_command(CLI::App& app, Runner& run) {
       ->check(CLI::Range(1.0, 60.0))
       ->capture_default_str();
   sub->add_option("--seed", o->settings.seed, "Random seed")->capture_default_str();
-  sub->callback([o, &run] {
-    run = [o] {
-      const Setup setup = load_setup(o->common.setup_path);
-      SettingsOptions s = o->settings;
-      s.motion = parse_motion(o->motion);
-      const SettingsResult result = predict_settings(setup, s);
-      const double L = result.chain_length_m;
-      RecordWriter writer(std::cout, o->common.csv);
-      for (std::size_t i = 0; i < result.settings.size(); ++i) {
-        const SettingPrediction& p = result.settings[i];
-        nlohmann::ordered_json r;
-        if (!o->common.csv) r["record"] = "setting";
-        r["osr"] = p.osr;
-        r["dig_filt"] = p.dig_filt;
-        r["measurement_time_us"] = p.measurement_time_us;
-        r["frame_rate_hz"] = p.frame_rate_hz;
-        r["sigma_xy_uT"] = p.sigma_xy_T * 1e6;
-        r["sigma_z_uT"] = p.sigma_z_T * 1e6;
-        r["frames_per_run"] = p.frames;
-        r["per_frame_mean_tip_error_mm"] = p.per_frame_mean_tip_error_m * 1e3;
-        r["filtered_mean_tip_error_mm"] = p.filtered_mean_tip_error_m * 1e3;
-        r["filtered_mean_tip_error_se_mm"] = p.filtered_mean_tip_error_se_m * 1e3;
-        r["filtered_max_tip_error_mm"] = p.filtered_max_tip_error_m * 1e3;
-        r["filtered_mean_tip_error_pct"] = 100.0 * p.filtered_mean_tip_error_m / L;
-        r["current"] = p.current;
-        r["recommended"] = static_cast<int>(i) == result.recommended;
-        writer.write(r);
+  set_work(*sub, run, o->common, [o](const Setup& setup, RecordWriter& out) {
+    SettingsOptions s = o->settings;
+    s.motion = parse_motion(o->motion);
+    const SettingsResult result = predict_settings(setup, s);
+    const double L = result.chain_length_m;
+    for (std::size_t i = 0; i < result.settings.size(); ++i) {
+      const SettingPrediction& p = result.settings[i];
+      nlohmann::ordered_json r;
+      if (!o->common.csv) r["record"] = "setting";
+      r["osr"] = p.osr;
+      r["dig_filt"] = p.dig_filt;
+      r["measurement_time_us"] = p.measurement_time_us;
+      r["frame_rate_hz"] = p.frame_rate_hz;
+      r["sigma_xy_uT"] = p.sigma_xy_T * 1e6;
+      r["sigma_z_uT"] = p.sigma_z_T * 1e6;
+      r["frames_per_run"] = p.frames;
+      r["per_frame_mean_tip_error_mm"] = p.per_frame_mean_tip_error_m * 1e3;
+      r["filtered_mean_tip_error_mm"] = p.filtered_mean_tip_error_m * 1e3;
+      r["filtered_mean_tip_error_se_mm"] = p.filtered_mean_tip_error_se_m * 1e3;
+      r["filtered_max_tip_error_mm"] = p.filtered_max_tip_error_m * 1e3;
+      r["filtered_mean_tip_error_pct"] = 100.0 * p.filtered_mean_tip_error_m / L;
+      r["current"] = p.current;
+      r["recommended"] = static_cast<int>(i) == result.recommended;
+      out.write(r);
+    }
+    if (!o->common.csv) {
+      const SettingPrediction& best = result.settings[result.recommended];
+      nlohmann::ordered_json r;
+      r["record"] = "recommendation";
+      r["motion"] = o->motion;
+      r["speed_rad_s"] = s.speed_rad_s;
+      r["osr"] = best.osr;
+      r["dig_filt"] = best.dig_filt;
+      r["frame_rate_hz"] = best.frame_rate_hz;
+      r["filtered_mean_tip_error_mm"] = best.filtered_mean_tip_error_m * 1e3;
+      if (result.current >= 0) {
+        const SettingPrediction& now = result.settings[result.current];
+        r["current_osr"] = now.osr;
+        r["current_dig_filt"] = now.dig_filt;
+        r["current_filtered_mean_tip_error_mm"] = now.filtered_mean_tip_error_m * 1e3;
       }
-      if (!o->common.csv) {
-        const SettingPrediction& best = result.settings[result.recommended];
-        nlohmann::ordered_json r;
-        r["record"] = "recommendation";
-        r["motion"] = o->motion;
-        r["speed_rad_s"] = s.speed_rad_s;
-        r["osr"] = best.osr;
-        r["dig_filt"] = best.dig_filt;
-        r["frame_rate_hz"] = best.frame_rate_hz;
-        r["filtered_mean_tip_error_mm"] = best.filtered_mean_tip_error_m * 1e3;
-        if (result.current >= 0) {
-          const SettingPrediction& now = result.settings[result.current];
-          r["current_osr"] = now.osr;
-          r["current_dig_filt"] = now.dig_filt;
-          r["current_filtered_mean_tip_error_mm"] = now.filtered_mean_tip_error_m * 1e3;
-        }
-        std::ostringstream yaml;
-        yaml << "settings: {osr: " << best.osr << ", dig_filt: " << best.dig_filt << "}";
-        r["setup_yaml"] = yaml.str();
-        writer.write(r);
-      }
-      return 0;
-    };
+      std::ostringstream yaml;
+      yaml << "settings: {osr: " << best.osr << ", dig_filt: " << best.dig_filt << "}";
+      r["setup_yaml"] = yaml.str();
+      out.write(r);
+    }
+    return 0;
   });
 }
 

@@ -40,6 +40,7 @@
 #include <cstring>
 #include <lcm/lcm-cpp.hpp>
 #include <memory>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -50,13 +51,16 @@
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/wire.h"
+#include "app_support.hpp"
+#include "field_source.hpp"
 
 namespace {
 
 std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop.store(true); }
 
-constexpr double kPi = 3.14159265358979323846;
+using ballchain::kPi;
+using ballchain::kRadPerDeg;
 /// One simulated MLX90393's settings (the firmware's defaults at start).
 struct SimSensor {
   std::uint8_t address = 0;
@@ -148,328 +152,412 @@ std::string describe(const ballchain_wire_settings_t& c) {
   return buf;
 }
 
-}  // namespace
+constexpr const char* kProgram = "ballchain_sim";
 
-int main(int argc, char** argv) {
-  CLI::App app{"ballchain_sim: a simulated ballchain sensor board on a pty"};
+struct Options {
   std::string setup_path, lcm_url, prefix = "BALLCHAIN_", trajectory = "sweep", link;
   double rate_hz = 500, phi_deg = 0, psi_deg = 60, noise_uT = 1.0, sweep_period_s = 10, duration_s = 0;
   double reopen_after_s = 0, reopen_gap_s = 0.3, reset_after_s = 0;
   std::uint64_t seed = 1, frames = 0;
   int garbage_every = 0, bad_crc_every = 0;
   bool no_truth = false, ignore_settings = false, refuse_settings = false;
-  app.add_option("--setup", setup_path, "setup file (YAML)")->required();
-  app.add_option("--rate-hz", rate_hz, "frames per second")->capture_default_str()->check(CLI::Range(1.0, 20000.0));
-  app.add_option("--trajectory", trajectory, "sweep: psi 0..150 deg and back while phi turns; static")
+};
+
+void add_options(CLI::App& app, Options& o) {
+  app.add_option("--setup", o.setup_path, "setup file (YAML)")->required();
+  app.add_option("--rate-hz", o.rate_hz, "frames per second")->capture_default_str()->check(CLI::Range(1.0, 20000.0));
+  app.add_option("--trajectory", o.trajectory, "sweep: psi 0..150 deg and back while phi turns; static")
       ->capture_default_str()
       ->check(CLI::IsMember({"sweep", "static"}));
-  app.add_option("--phi-deg", phi_deg, "static shape: bending plane")->capture_default_str();
-  app.add_option("--psi-deg", psi_deg, "static shape: bending angle")->capture_default_str()->check(
+  app.add_option("--phi-deg", o.phi_deg, "static shape: bending plane")->capture_default_str();
+  app.add_option("--psi-deg", o.psi_deg, "static shape: bending angle")->capture_default_str()->check(
       CLI::Range(0.0, 180.0));
-  app.add_option("--sweep-period-s", sweep_period_s, "period of psi in the sweep")->capture_default_str();
-  app.add_option("--noise-uT", noise_uT, "Gaussian noise per axis, microtesla (before quantisation)")
+  app.add_option("--sweep-period-s", o.sweep_period_s, "period of psi in the sweep")->capture_default_str();
+  app.add_option("--noise-uT", o.noise_uT, "Gaussian noise per axis, microtesla (before quantisation)")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 1000.0));
-  app.add_option("--seed", seed, "noise seed")->capture_default_str();
-  app.add_option("--lcm-url", lcm_url, "LCM provider URL for the truth (default: LCM's)");
-  app.add_option("--channel-prefix", prefix, "truth goes on PREFIX + TRUTH")->capture_default_str();
-  app.add_flag("--no-truth", no_truth, "do not publish the ground truth (no LCM)");
-  app.add_option("--link", link, "also make this symlink to the pty (kept across --reopen-after-s)");
-  app.add_option("--frames", frames, "stop after this many frames (0: run until killed)");
-  app.add_option("--duration-s", duration_s, "stop after this many seconds (0: run until killed)");
-  app.add_option("--reopen-after-s", reopen_after_s, "test hook: close the pty after S s and open a new one");
-  app.add_option("--garbage-every", garbage_every, "test hook: random garbage bytes before every Nth frame");
-  app.add_option("--bad-crc-every", bad_crc_every, "test hook: corrupt the CRC of every Nth frame");
-  app.add_option("--reset-after-s", reset_after_s,
+  app.add_option("--seed", o.seed, "noise seed")->capture_default_str();
+  app.add_option("--lcm-url", o.lcm_url, "LCM provider URL for the truth (default: LCM's)");
+  app.add_option("--channel-prefix", o.prefix, "truth goes on PREFIX + TRUTH")->capture_default_str();
+  app.add_flag("--no-truth", o.no_truth, "do not publish the ground truth (no LCM)");
+  app.add_option("--link", o.link, "also make this symlink to the pty (kept across --reopen-after-s)");
+  app.add_option("--frames", o.frames, "stop after this many frames (0: run until killed)");
+  app.add_option("--duration-s", o.duration_s, "stop after this many seconds (0: run until killed)");
+  app.add_option("--reopen-after-s", o.reopen_after_s, "test hook: close the pty after S s and open a new one");
+  app.add_option("--garbage-every", o.garbage_every, "test hook: random garbage bytes before every Nth frame");
+  app.add_option("--bad-crc-every", o.bad_crc_every, "test hook: corrupt the CRC of every Nth frame");
+  app.add_option("--reset-after-s", o.reset_after_s,
                  "test hook: the board restarts after S s (sequence, clock and settings from scratch)");
-  auto* ignore = app.add_flag("--ignore-settings", ignore_settings,
+  auto* ignore = app.add_flag("--ignore-settings", o.ignore_settings,
                               "test hook: answer SET_SETTINGS with INFO but keep the old settings");
-  app.add_flag("--refuse-settings", refuse_settings, "test hook: answer every SET_SETTINGS with ERROR BAD_SETTINGS")
+  app.add_flag("--refuse-settings", o.refuse_settings, "test hook: answer every SET_SETTINGS with ERROR BAD_SETTINGS")
       ->excludes(ignore);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    if (e.get_exit_code() == 0) return app.exit(e);
-    std::fprintf(stderr, "ballchain_sim: %s (see --help)\n", e.what());
-    return 2;
+}
+
+/// LCM for the ground truth, or null (--no-truth, or LCM cannot start).
+std::unique_ptr<::lcm::LCM> start_truth_lcm(const Options& o) {
+  if (o.no_truth) return nullptr;
+  auto lcm = std::make_unique<::lcm::LCM>(o.lcm_url);
+  if (!lcm->good()) {
+    std::fprintf(stderr, "ballchain_sim: cannot start LCM on '%s'; running without ground truth "
+                         "(see docs/host.md)\n", o.lcm_url.c_str());
+    return nullptr;
   }
-  if (!ballchain::lcm::Channels::prefix_fits(prefix)) {
-    std::fprintf(stderr, "ballchain_sim: --channel-prefix: at most %zu characters (LCM channel names are <= 63)\n",
-                 ballchain::lcm::Channels::kMaxPrefixLength);
-    return 2;
+  return lcm;
+}
+
+/// A new pty, --link pointed at it and "pty: PATH" on stdout: at start and
+/// after each --reopen-after-s. False (reported) when any step fails.
+bool open_and_announce(Pty& pty, const std::string& link) {
+  std::string error;
+  if (!pty.open_pty(&error)) {
+    std::fprintf(stderr, "ballchain_sim: %s\n", error.c_str());
+    return false;
   }
-  ballchain::Setup setup;
-  try {
-    setup = ballchain::load_setup(setup_path);
-  } catch (const ballchain::SetupError& e) {
-    std::fprintf(stderr, "ballchain_sim: %s\n", e.what());
-    return 2;
+  if (!update_link(link, pty.path)) return false;
+  std::printf("pty: %s\n", pty.path.c_str());
+  std::fflush(stdout);
+  return true;
+}
+
+/// The simulated board: its sensors' settings, clock and sequence, the
+/// bytes waiting for the reader, and the host commands it answers.
+class Board {
+ public:
+  Board(const Options& o, const ballchain::Setup& setup, std::unique_ptr<::lcm::LCM> lcm)
+      : o_(o),
+        setup_(setup),
+        model_(rig_model(setup)),
+        channels_(o.prefix),
+        lcm_(std::move(lcm)),
+        rng_(o.seed),
+        noise_(0.0, o.noise_uT * 1e-6),
+        m_(setup.num_sensors()),
+        sensors_(m_),
+        period_ns_(static_cast<std::int64_t>(1e9 / o.rate_hz)),
+        // The end of sensor j's conversion, before the frame closes: the
+        // sensors are read one after another, the last just before the close.
+        read_step_us_(std::min<std::int64_t>(25, static_cast<std::int64_t>(1.0 / o.rate_hz * 1e6 / (2 * m_)))),
+        q_(setup.num_channels()) {
+    pending_.reserve(1 << 16);
+    reset_sensors();
+    data_.num_sensors = static_cast<std::uint8_t>(m_);
+    ballchain_wire_decoder_init(&cmd_decoder_, cmd_buffer_, sizeof cmd_buffer_);
   }
-  if (setup.num_sensors() > static_cast<int>(BALLCHAIN_WIRE_MAX_SENSORS)) {
-    std::fprintf(stderr, "ballchain_sim: %s: %d sensors, a frame carries at most %u\n", setup_path.c_str(),
-                 setup.num_sensors(), BALLCHAIN_WIRE_MAX_SENSORS);
-    return 2;
+
+  /// Runs until a stop signal, --frames or --duration-s; false (reported)
+  /// when the pty cannot be reopened.
+  bool run(Pty& pty);
+  /// The summary on stderr at the end.
+  void report() const;
+
+ private:
+  void reset_sensors();
+  void queue(const std::uint8_t* bytes, std::size_t n);
+  std::uint32_t board_utime(std::int64_t now_ns) const {
+    return static_cast<std::uint32_t>((now_ns - board_start_ns_) / 1000);
   }
-  const ballchain::FieldModel model(rig_model(setup));
-  const ballchain::lcm::Channels channels(prefix);
-  std::unique_ptr<::lcm::LCM> lcm;
-  if (!no_truth) {
-    lcm = std::make_unique<::lcm::LCM>(lcm_url);
-    if (!lcm->good()) {
-      std::fprintf(stderr, "ballchain_sim: cannot start LCM on '%s'; running without ground truth "
-                           "(see docs/host.md)\n", lcm_url.c_str());
-      lcm.reset();
+  void send(std::uint8_t type, std::size_t payload_length);
+  void send_error(std::uint8_t address, std::uint8_t code, std::uint8_t detail, std::int64_t now_ns);
+  void send_info(std::int64_t now_ns);
+  void on_set_settings(const std::uint8_t* p, std::size_t len, std::int64_t now_ns);
+  void read_commands(int fd, std::int64_t now_ns);
+  Eigen::Vector2d shape_at(double t_s) const;
+  void send_frame(std::int64_t now_ns, double t_s);
+  bool unplug_and_replug(Pty& pty);
+  void flush_and_sleep(int fd);
+
+  const Options& o_;
+  const ballchain::Setup& setup_;
+  const ballchain::FieldModel model_;
+  const ballchain::lcm::Channels channels_;
+  std::unique_ptr<::lcm::LCM> lcm_;
+  std::mt19937_64 rng_;
+  std::normal_distribution<double> noise_;
+  std::uniform_int_distribution<int> byte_dist_{0, 255}, garbage_len_{1, 24};
+  const int m_;
+  std::vector<SimSensor> sensors_;
+  const std::int64_t period_ns_;
+  const std::int64_t read_step_us_;
+  std::int64_t board_start_ns_ = 0;  // the board's micros() counts from here (restarts on --reset-after-s)
+  std::int64_t next_ns_ = 0, next_info_ns_ = 0;
+  bool info_requested_ = true;
+  std::vector<std::uint8_t> pending_;  // bytes the pty did not take yet
+  std::uint64_t seq_ = 0, frames_sent_ = 0, dropped_ = 0, settings_commands_ = 0, settings_refused_ = 0;
+  ballchain_wire_data_t data_{};
+  Eigen::VectorXd q_;
+  std::uint8_t payload_[BALLCHAIN_WIRE_MAX_PAYLOAD], frame_[BALLCHAIN_WIRE_MAX_FRAME], rx_[256];
+  std::uint8_t cmd_buffer_[16];
+  ballchain_wire_decoder_t cmd_decoder_;
+};
+
+void Board::reset_sensors() {
+  for (int j = 0; j < m_; ++j) {
+    sensors_[j] = SimSensor{};
+    sensors_[j].address = static_cast<std::uint8_t>(setup_.sensors[j].i2c_address);
+  }
+}
+
+void Board::queue(const std::uint8_t* bytes, std::size_t n) {
+  if (pending_.size() + n > (1u << 20)) {  // 1 MB: the reader is gone or stalled for seconds
+    ++dropped_;
+    return;
+  }
+  pending_.insert(pending_.end(), bytes, bytes + n);
+}
+
+// Frames payload_[0, payload_length) as `type` and queues it.
+void Board::send(std::uint8_t type, std::size_t payload_length) {
+  const std::size_t size = ballchain_wire_encode(type, payload_, payload_length, frame_, sizeof frame_);
+  queue(frame_, size);
+}
+
+void Board::send_error(std::uint8_t address, std::uint8_t code, std::uint8_t detail, std::int64_t now_ns) {
+  ballchain_wire_error_t e{};
+  e.seq = static_cast<std::uint32_t>(seq_);
+  e.board_utime = board_utime(now_ns);
+  e.address = address;
+  e.code = code;
+  e.detail = detail;
+  send(BALLCHAIN_WIRE_TYPE_ERROR, ballchain_wire_pack_error(&e, payload_, sizeof payload_));
+}
+
+void Board::send_info(std::int64_t now_ns) {
+  ballchain_wire_info_t info{};
+  info.fw_major = 0;
+  info.fw_minor = 2;
+  info.fw_patch = 0;
+  info.protocol_version = BALLCHAIN_WIRE_VERSION;
+  info.uart_baud = 1000000;
+  info.i2c_khz = 400;
+  info.board_utime = board_utime(now_ns);
+  info.num_sensors = data_.num_sensors;
+  int longest_us = 0;
+  for (int j = 0; j < m_; ++j) {
+    ballchain_wire_info_sensor_t& s = info.sensors[j];
+    const SimSensor& x = sensors_[j];
+    s.address = x.address;
+    s.status = BALLCHAIN_SENSOR_OK;
+    put_settings(s, x);
+    s.period_us = static_cast<std::uint16_t>(std::min(65535, x.period_us()));
+    longest_us = std::max(longest_us, x.period_us());
+  }
+  info.conversion_us = static_cast<std::uint16_t>(std::min(65535, longest_us));
+  send(BALLCHAIN_WIRE_TYPE_INFO, ballchain_wire_pack_info(&info, payload_, sizeof payload_));
+}
+
+// CMD_SET_SETTINGS: validated like the firmware; refused -> ERROR
+// BAD_SETTINGS (detail 1: an address no sensor has), accepted -> INFO.
+void Board::on_set_settings(const std::uint8_t* p, std::size_t len, std::int64_t now_ns) {
+  ++settings_commands_;
+  ballchain_wire_settings_t c{};
+  bool known = false;
+  const bool parsed = ballchain_wire_unpack_settings(p, len, &c) != 0;
+  for (const SimSensor& x : sensors_) known = known || c.address == 0 || x.address == c.address;
+  if (!parsed || o_.refuse_settings || !ballchain_wire_settings_allowed(&c) || !known) {
+    ++settings_refused_;
+    std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s refused\n", describe(c).c_str());
+    send_error(c.address, BALLCHAIN_ERROR_BAD_SETTINGS, known ? 0 : 1, now_ns);
+    return;
+  }
+  if (!o_.ignore_settings) {
+    for (SimSensor& x : sensors_) {
+      if (c.address != 0 && x.address != c.address) continue;
+      x.gain_sel = c.gain_sel;
+      x.hallconf = c.hallconf;
+      x.res[0] = c.res_x;
+      x.res[1] = c.res_y;
+      x.res[2] = c.res_z;
+      x.osr = c.osr;
+      x.dig_filt = c.dig_filt;
     }
   }
+  std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s %s\n", describe(c).c_str(),
+               o_.ignore_settings ? "ignored (--ignore-settings)" : "applied");
+  send_info(now_ns);  // the answer: one INFO per accepted command
+}
+
+// Host commands (QUERY_INFO, RESET_SENSORS, SET_SETTINGS).
+void Board::read_commands(int fd, std::int64_t now_ns) {
+  for (;;) {
+    const ssize_t n = ::read(fd, rx_, sizeof rx_);
+    if (n <= 0) break;
+    for (ssize_t i = 0; i < n; ++i) {
+      if (ballchain_wire_decoder_push(&cmd_decoder_, rx_[i]) != BALLCHAIN_WIRE_OK) continue;
+      switch (cmd_decoder_.type) {
+        case BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO:
+        case BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS:
+          info_requested_ = true;
+          break;
+        case BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS:
+          on_set_settings(cmd_decoder_.buffer, cmd_decoder_.length, now_ns);
+          break;
+        default:
+          break;
+      }
+    }
+  }
+}
+
+Eigen::Vector2d Board::shape_at(double t_s) const {
+  if (o_.trajectory == "static") {
+    return ballchain::gamma_from_phi_psi(o_.phi_deg * ballchain::kRadPerDeg, o_.psi_deg * ballchain::kRadPerDeg);
+  }
+  return ballchain::sim::sweep_gamma(t_s, o_.sweep_period_s);
+}
+
+// One DATA frame of the shape at t_s (with the test hooks' garbage and bad
+// CRCs), and its truth on LCM.
+void Board::send_frame(std::int64_t now_ns, double t_s) {
+  const Eigen::Vector2d gamma = shape_at(t_s);
+  model_.evaluate(gamma, q_);
+  data_.seq = static_cast<std::uint32_t>(seq_);
+  data_.board_utime = board_utime(now_ns);
+  for (int j = 0; j < m_; ++j) {
+    ballchain_wire_sample_t& s = data_.sensors[j];
+    const SimSensor& x = sensors_[j];
+    s.address = x.address;
+    s.mlx_status = 0x22;
+    put_settings(s, x);
+    s.sample_utime = data_.board_utime - static_cast<std::uint32_t>(read_step_us_ * (m_ - j));
+    bool saturated = false;
+    std::uint16_t* raw[3] = {&s.raw_x, &s.raw_y, &s.raw_z};
+    for (int a = 0; a < 3; ++a) {
+      const double field_T = q_[3 * j + a] + setup_.sensors[j].offset_T[a] + noise_(rng_);
+      *raw[a] = to_counts(field_T, a, x, &saturated);
+    }
+    s.status = saturated ? BALLCHAIN_SENSOR_SATURATED : BALLCHAIN_SENSOR_OK;
+  }
+  const std::size_t len = ballchain_wire_pack_data(&data_, payload_, sizeof payload_);
+  const std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_DATA, payload_, len, frame_, sizeof frame_);
+  const int garbage_every = o_.garbage_every, bad_crc_every = o_.bad_crc_every;
+  if (garbage_every > 0 && seq_ % garbage_every == static_cast<std::uint64_t>(garbage_every / 2)) {
+    std::uint8_t junk[32];
+    const int n = garbage_len_(rng_);
+    for (int i = 0; i < n; ++i) junk[i] = static_cast<std::uint8_t>(byte_dist_(rng_));
+    queue(junk, n);
+  }
+  if (bad_crc_every > 0 && seq_ % bad_crc_every == static_cast<std::uint64_t>(bad_crc_every - 1)) {
+    frame_[size - 1] ^= 0x5A;
+  }
+  queue(frame_, size);
+  if (lcm_) {
+    const ballchain::shape_t truth =
+        ballchain::lcm::truth_message(model_, gamma, ballchain::lcm::wall_utime(), static_cast<std::int32_t>(seq_));
+    lcm_->publish(channels_.truth, &truth);
+  }
+  ++seq_;
+  ++frames_sent_;
+}
+
+// --reopen-after-s: unplug (close the pty, drop the link), wait, plug in
+// again on a new pty.
+bool Board::unplug_and_replug(Pty& pty) {
+  pty.close_pty();
+  pending_.clear();
+  std::fprintf(stderr, "ballchain_sim: closed the pty (unplug); reopening in %.1f s\n", o_.reopen_gap_s);
+  ::unlink(o_.link.c_str());
+  timespec gap{static_cast<time_t>(o_.reopen_gap_s), static_cast<long>(std::fmod(o_.reopen_gap_s, 1.0) * 1e9)};
+  nanosleep(&gap, nullptr);
+  if (!open_and_announce(pty, o_.link)) return false;
+  next_ns_ = steady_ns();
+  info_requested_ = true;
+  return true;
+}
+
+// Flushes what the pty takes (keeps the rest for later), then sleeps until
+// the next frame (or 1 ms when bytes wait for the reader) or a command.
+void Board::flush_and_sleep(int fd) {
+  if (!pending_.empty()) {
+    const ssize_t w = ::write(fd, pending_.data(), pending_.size());
+    if (w > 0) pending_.erase(pending_.begin(), pending_.begin() + w);
+  }
+  const std::int64_t wake_ns = pending_.empty() ? next_ns_ : std::min(next_ns_, steady_ns() + 1000000);
+  const std::int64_t sleep_ns = wake_ns - steady_ns();
+  if (sleep_ns > 0) {
+    pollfd pfd{fd, static_cast<short>(POLLIN | (pending_.empty() ? 0 : POLLOUT)), 0};
+    timespec ts{static_cast<time_t>(sleep_ns / 1000000000), static_cast<long>(sleep_ns % 1000000000)};
+    ppoll(&pfd, 1, &ts, nullptr);
+  }
+}
+
+bool Board::run(Pty& pty) {
+  const std::int64_t start_ns = steady_ns();
+  board_start_ns_ = next_ns_ = next_info_ns_ = start_ns;
+  bool reopened = o_.reopen_after_s <= 0, reset_done = o_.reset_after_s <= 0;
+  while (!g_stop.load()) {
+    if (o_.frames > 0 && frames_sent_ >= o_.frames) break;
+    const std::int64_t now_ns = steady_ns();
+    const double t_s = (now_ns - start_ns) * 1e-9;
+    if (o_.duration_s > 0 && t_s >= o_.duration_s) break;
+    if (!reopened && t_s >= o_.reopen_after_s) {
+      reopened = true;
+      if (!unplug_and_replug(pty)) return false;
+      continue;
+    }
+    if (!reset_done && t_s >= o_.reset_after_s) {  // the board restarts (watchdog, brown-out)
+      reset_done = true;
+      seq_ = 0;
+      board_start_ns_ = now_ns;
+      reset_sensors();
+      info_requested_ = true;
+      std::fprintf(stderr, "ballchain_sim: board reset (sequence, clock and settings restart)\n");
+    }
+    read_commands(pty.master, now_ns);
+    if (now_ns >= next_ns_) {
+      send_frame(now_ns, t_s);
+      next_ns_ += period_ns_;
+      if (now_ns - next_ns_ > 100 * period_ns_ + 100000000) next_ns_ = now_ns;  // far behind: skip ahead
+    }
+    if (info_requested_ || now_ns >= next_info_ns_) {
+      send_info(now_ns);
+      info_requested_ = false;
+      next_info_ns_ = now_ns + 1000000000;
+    }
+    flush_and_sleep(pty.master);
+  }
+  return true;
+}
+
+void Board::report() const {
+  if (settings_commands_ > 0) {
+    std::fprintf(stderr, "ballchain_sim: %llu SET_SETTINGS commands (%llu refused)\n",
+                 static_cast<unsigned long long>(settings_commands_),
+                 static_cast<unsigned long long>(settings_refused_));
+  }
+  std::fprintf(stderr, "ballchain_sim: stopped after %llu frames (%llu dropped: the reader did not keep up)\n",
+               static_cast<unsigned long long>(frames_sent_), static_cast<unsigned long long>(dropped_));
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  namespace app = ballchain::app;
+  CLI::App cli{"ballchain_sim: a simulated ballchain sensor board on a pty"};
+  Options o;
+  add_options(cli, o);
+  if (const int code = app::parse_command_line(cli, argc, argv, kProgram); code != app::kContinue) return code;
+  if (!ballchain::lcm::Channels::prefix_fits(o.prefix)) {
+    std::fprintf(stderr, "ballchain_sim: --channel-prefix: at most %zu characters (LCM channel names are <= 63)\n",
+                 ballchain::lcm::Channels::kMaxPrefixLength);
+    return app::kExitUsage;
+  }
+  const std::optional<ballchain::Setup> setup = app::load_setup(kProgram, o.setup_path);
+  if (!setup) return app::kExitUsage;
+  if (setup->num_sensors() > static_cast<int>(BALLCHAIN_WIRE_MAX_SENSORS)) {
+    std::fprintf(stderr, "ballchain_sim: %s: %d sensors, a frame carries at most %u\n", o.setup_path.c_str(),
+                 setup->num_sensors(), BALLCHAIN_WIRE_MAX_SENSORS);
+    return app::kExitUsage;
+  }
+  Board board(o, *setup, start_truth_lcm(o));
 
   ballchain::lcm::on_stop_signals(on_signal);
   std::signal(SIGPIPE, SIG_IGN);
 
   Pty pty;
-  std::string error;
-  if (!pty.open_pty(&error)) {
-    std::fprintf(stderr, "ballchain_sim: %s\n", error.c_str());
-    return 1;
-  }
-  if (!update_link(link, pty.path)) return 1;
-  std::printf("pty: %s\n", pty.path.c_str());
-  std::fflush(stdout);
-
-  std::mt19937_64 rng(seed);
-  std::normal_distribution<double> noise(0.0, noise_uT * 1e-6);
-  std::uniform_int_distribution<int> byte_dist(0, 255), garbage_len(1, 24);
-  const double period_s = 1.0 / rate_hz;
-  const std::int64_t period_ns = static_cast<std::int64_t>(1e9 / rate_hz);
-  const std::int64_t start_ns = steady_ns();
-  std::int64_t board_start_ns = start_ns;  // the board's micros() counts from here (restarts on --reset-after-s)
-  std::int64_t next_ns = start_ns, next_info_ns = start_ns;
-  bool reopened = reopen_after_s <= 0, reset_done = reset_after_s <= 0;
-  bool info_requested = true;
-  std::vector<std::uint8_t> pending;  // bytes the pty did not take yet
-  pending.reserve(1 << 16);
-  std::uint64_t seq = 0, frames_sent = 0, dropped = 0, settings_commands = 0, settings_refused = 0;
-  const int m = setup.num_sensors();
-  std::vector<SimSensor> sensors(m);
-  auto reset_sensors = [&] {
-    for (int j = 0; j < m; ++j) {
-      sensors[j] = SimSensor{};
-      sensors[j].address = static_cast<std::uint8_t>(setup.sensors[j].i2c_address);
-    }
-  };
-  reset_sensors();
-  // The end of sensor j's conversion, before the frame closes: the sensors
-  // are read one after another, the last just before the close.
-  const std::int64_t read_step_us = std::min<std::int64_t>(25, static_cast<std::int64_t>(period_s * 1e6 / (2 * m)));
-  ballchain_wire_data_t data{};
-  data.num_sensors = static_cast<std::uint8_t>(m);
-  Eigen::VectorXd q(setup.num_channels());
-  std::uint8_t payload[BALLCHAIN_WIRE_MAX_PAYLOAD], frame[BALLCHAIN_WIRE_MAX_FRAME], rx[256];
-  std::uint8_t cmd_buffer[16];
-  ballchain_wire_decoder_t cmd_decoder;
-  ballchain_wire_decoder_init(&cmd_decoder, cmd_buffer, sizeof cmd_buffer);
-
-  auto queue = [&](const std::uint8_t* bytes, std::size_t n) {
-    if (pending.size() + n > (1u << 20)) {  // 1 MB: the reader is gone or stalled for seconds
-      ++dropped;
-      return;
-    }
-    pending.insert(pending.end(), bytes, bytes + n);
-  };
-  auto board_utime = [&](std::int64_t now_ns) { return static_cast<std::uint32_t>((now_ns - board_start_ns) / 1000); };
-  auto send_error = [&](std::uint8_t address, std::uint8_t code, std::uint8_t detail, std::int64_t now_ns) {
-    ballchain_wire_error_t e{};
-    e.seq = static_cast<std::uint32_t>(seq);
-    e.board_utime = board_utime(now_ns);
-    e.address = address;
-    e.code = code;
-    e.detail = detail;
-    const std::size_t len = ballchain_wire_pack_error(&e, payload, sizeof payload);
-    const std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_ERROR, payload, len, frame, sizeof frame);
-    queue(frame, size);
-  };
-  auto send_info = [&](std::int64_t now_ns) {
-    ballchain_wire_info_t info{};
-    info.fw_major = 0;
-    info.fw_minor = 2;
-    info.fw_patch = 0;
-    info.protocol_version = BALLCHAIN_WIRE_VERSION;
-    info.uart_baud = 1000000;
-    info.i2c_khz = 400;
-    info.board_utime = board_utime(now_ns);
-    info.num_sensors = data.num_sensors;
-    int longest_us = 0;
-    for (int j = 0; j < m; ++j) {
-      ballchain_wire_info_sensor_t& s = info.sensors[j];
-      const SimSensor& x = sensors[j];
-      s.address = x.address;
-      s.status = BALLCHAIN_SENSOR_OK;
-      put_settings(s, x);
-      s.period_us = static_cast<std::uint16_t>(std::min(65535, x.period_us()));
-      longest_us = std::max(longest_us, x.period_us());
-    }
-    info.conversion_us = static_cast<std::uint16_t>(std::min(65535, longest_us));
-    const std::size_t len = ballchain_wire_pack_info(&info, payload, sizeof payload);
-    const std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_INFO, payload, len, frame, sizeof frame);
-    queue(frame, size);
-  };
-  // CMD_SET_SETTINGS: validated like the firmware; refused -> ERROR
-  // BAD_SETTINGS (detail 1: an address no sensor has), accepted -> INFO.
-  auto on_set_settings = [&](const std::uint8_t* p, std::size_t len, std::int64_t now_ns) {
-    ++settings_commands;
-    ballchain_wire_settings_t c{};
-    bool known = false;
-    const bool parsed = ballchain_wire_unpack_settings(p, len, &c) != 0;
-    for (const SimSensor& x : sensors) known = known || c.address == 0 || x.address == c.address;
-    if (!parsed || refuse_settings || !ballchain_wire_settings_allowed(&c) || !known) {
-      ++settings_refused;
-      std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s refused\n", describe(c).c_str());
-      send_error(c.address, BALLCHAIN_ERROR_BAD_SETTINGS, known ? 0 : 1, now_ns);
-      return;
-    }
-    if (!ignore_settings) {
-      for (SimSensor& x : sensors) {
-        if (c.address != 0 && x.address != c.address) continue;
-        x.gain_sel = c.gain_sel;
-        x.hallconf = c.hallconf;
-        x.res[0] = c.res_x;
-        x.res[1] = c.res_y;
-        x.res[2] = c.res_z;
-        x.osr = c.osr;
-        x.dig_filt = c.dig_filt;
-      }
-    }
-    std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s %s\n", describe(c).c_str(),
-                 ignore_settings ? "ignored (--ignore-settings)" : "applied");
-    send_info(now_ns);  // the answer: one INFO per accepted command
-  };
-
-  while (!g_stop.load()) {
-    if (frames > 0 && frames_sent >= frames) break;
-    const std::int64_t now_ns = steady_ns();
-    const double t_s = (now_ns - start_ns) * 1e-9;
-    if (duration_s > 0 && t_s >= duration_s) break;
-    if (!reopened && t_s >= reopen_after_s) {  // unplug, then plug in again
-      reopened = true;
-      pty.close_pty();
-      pending.clear();
-      std::fprintf(stderr, "ballchain_sim: closed the pty (unplug); reopening in %.1f s\n", reopen_gap_s);
-      ::unlink(link.c_str());
-      timespec gap{static_cast<time_t>(reopen_gap_s), static_cast<long>(std::fmod(reopen_gap_s, 1.0) * 1e9)};
-      nanosleep(&gap, nullptr);
-      if (!pty.open_pty(&error)) {
-        std::fprintf(stderr, "ballchain_sim: %s\n", error.c_str());
-        return 1;
-      }
-      if (!update_link(link, pty.path)) return 1;
-      std::printf("pty: %s\n", pty.path.c_str());
-      std::fflush(stdout);
-      next_ns = steady_ns();
-      info_requested = true;
-      continue;
-    }
-    if (!reset_done && t_s >= reset_after_s) {  // the board restarts (watchdog, brown-out)
-      reset_done = true;
-      seq = 0;
-      board_start_ns = now_ns;
-      reset_sensors();
-      info_requested = true;
-      std::fprintf(stderr, "ballchain_sim: board reset (sequence, clock and settings restart)\n");
-    }
-    // Host commands (QUERY_INFO, RESET_SENSORS, SET_SETTINGS).
-    for (;;) {
-      const ssize_t n = ::read(pty.master, rx, sizeof rx);
-      if (n <= 0) break;
-      for (ssize_t i = 0; i < n; ++i) {
-        if (ballchain_wire_decoder_push(&cmd_decoder, rx[i]) != BALLCHAIN_WIRE_OK) continue;
-        switch (cmd_decoder.type) {
-          case BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO:
-          case BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS:
-            info_requested = true;
-            break;
-          case BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS:
-            on_set_settings(cmd_decoder.buffer, cmd_decoder.length, now_ns);
-            break;
-          default:
-            break;
-        }
-      }
-    }
-    if (now_ns >= next_ns) {
-      // Shape at this time.
-      Eigen::Vector2d gamma;
-      if (trajectory == "static") {
-        gamma = ballchain::gamma_from_phi_psi(phi_deg * kPi / 180, psi_deg * kPi / 180);
-      } else {
-        const double psi = (150.0 * kPi / 180) * 0.5 * (1.0 - std::cos(2 * kPi * t_s / sweep_period_s));
-        const double phi = 2 * kPi * t_s / (3.0 * sweep_period_s);
-        gamma = ballchain::gamma_from_phi_psi(phi, psi);
-      }
-      model.evaluate(gamma, q);
-      data.seq = static_cast<std::uint32_t>(seq);
-      data.board_utime = board_utime(now_ns);
-      for (int j = 0; j < m; ++j) {
-        ballchain_wire_sample_t& s = data.sensors[j];
-        const SimSensor& x = sensors[j];
-        s.address = x.address;
-        s.mlx_status = 0x22;
-        put_settings(s, x);
-        s.sample_utime = data.board_utime - static_cast<std::uint32_t>(read_step_us * (m - j));
-        bool saturated = false;
-        std::uint16_t* raw[3] = {&s.raw_x, &s.raw_y, &s.raw_z};
-        for (int a = 0; a < 3; ++a) {
-          const double field_T = q[3 * j + a] + setup.sensors[j].offset_T[a] + noise(rng);
-          *raw[a] = to_counts(field_T, a, x, &saturated);
-        }
-        s.status = saturated ? BALLCHAIN_SENSOR_SATURATED : BALLCHAIN_SENSOR_OK;
-      }
-      const std::size_t len = ballchain_wire_pack_data(&data, payload, sizeof payload);
-      std::size_t size = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_DATA, payload, len, frame, sizeof frame);
-      if (garbage_every > 0 && seq % garbage_every == static_cast<std::uint64_t>(garbage_every / 2)) {
-        std::uint8_t junk[32];
-        const int n = garbage_len(rng);
-        for (int i = 0; i < n; ++i) junk[i] = static_cast<std::uint8_t>(byte_dist(rng));
-        queue(junk, n);
-      }
-      if (bad_crc_every > 0 && seq % bad_crc_every == static_cast<std::uint64_t>(bad_crc_every - 1)) {
-        frame[size - 1] ^= 0x5A;
-      }
-      queue(frame, size);
-      if (lcm) {
-        const ballchain::shape_t truth =
-            ballchain::lcm::truth_message(model, gamma, ballchain::lcm::wall_utime(), static_cast<std::int32_t>(seq));
-        lcm->publish(channels.truth, &truth);
-      }
-      ++seq;
-      ++frames_sent;
-      next_ns += period_ns;
-      if (now_ns - next_ns > 100 * period_ns + 100000000) next_ns = now_ns;  // far behind: skip ahead
-    }
-    if (info_requested || now_ns >= next_info_ns) {
-      send_info(now_ns);
-      info_requested = false;
-      next_info_ns = now_ns + 1000000000;
-    }
-    // Flush what the pty takes; keep the rest for later.
-    if (!pending.empty()) {
-      const ssize_t w = ::write(pty.master, pending.data(), pending.size());
-      if (w > 0) pending.erase(pending.begin(), pending.begin() + w);
-    }
-    // Sleep until the next frame (or 1 ms when bytes wait for the reader).
-    const std::int64_t wake_ns = pending.empty() ? next_ns : std::min(next_ns, steady_ns() + 1000000);
-    const std::int64_t sleep_ns = wake_ns - steady_ns();
-    if (sleep_ns > 0) {
-      pollfd pfd{pty.master, static_cast<short>(POLLIN | (pending.empty() ? 0 : POLLOUT)), 0};
-      timespec ts{static_cast<time_t>(sleep_ns / 1000000000), static_cast<long>(sleep_ns % 1000000000)};
-      ppoll(&pfd, 1, &ts, nullptr);
-    }
-  }
-  if (settings_commands > 0) {
-    std::fprintf(stderr, "ballchain_sim: %llu SET_SETTINGS commands (%llu refused)\n",
-                 static_cast<unsigned long long>(settings_commands), static_cast<unsigned long long>(settings_refused));
-  }
-  std::fprintf(stderr, "ballchain_sim: stopped after %llu frames (%llu dropped: the reader did not keep up)\n",
-               static_cast<unsigned long long>(frames_sent), static_cast<unsigned long long>(dropped));
+  if (!open_and_announce(pty, o.link) || !board.run(pty)) return app::kExitRuntime;
+  board.report();
   pty.close_pty();
-  if (!link.empty()) ::unlink(link.c_str());
-  return 0;
+  if (!o.link.empty()) ::unlink(o.link.c_str());
+  return app::kExitOk;
 }

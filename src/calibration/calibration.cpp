@@ -72,16 +72,11 @@ struct FrameGeometry {
 
 FrameGeometry frame_geometry(const Setup& setup, const Eigen::Vector2d& gamma) {
   FrameGeometry g;
-  const int n = setup.chain.num_balls;
-  const Eigen::Matrix3d R_B = setup.world_T_base.linear();
-  Eigen::Vector3d c = Eigen::Vector3d::Zero();
-  BendSequence<double> bends(gamma.squaredNorm(), n);
-  for (int k = 1; k <= n; ++k) {
-    const Eigen::Vector3d v = R_B * tangent_in_base(gamma, static_cast<double>(k) / n, bends.next());
-    c += setup.chain.ball_diameter_m * v;
-    g.c_m.push_back(c);
-    g.v.push_back(v);
-  }
+  walk_chain<double>(gamma, setup.chain.num_balls, setup.chain.ball_diameter_m, setup.world_T_base.linear(), false,
+                     [&g](int, const ChainPoint<double>& point) {
+                       g.c_m.push_back(point.c);
+                       g.v.push_back(point.t);
+                     });
   return g;
 }
 
@@ -381,9 +376,12 @@ std::vector<RegionGain> compute_region_gains(const Setup& setup, const std::vect
   return gains;
 }
 
-IdentifyResult identify_model(const Setup& start, const std::vector<LabelledFrame>& frames,
-                              const IdentifyOptions& options) {
-  check_frames(start, frames, "calibrate");
+namespace {
+
+// The noise the priors are weighed against (and the floor of the
+// uncertainties): options.noise_T, or the setup's channel noise. Refuses
+// options that make no sense.
+double checked_reference_noise_T(const Setup& start, const IdentifyOptions& options) {
   if (!(options.moment || options.offsets || options.base_position || options.base_orientation)) {
     throw CalibrationError("calibrate: nothing to fit (select moment, offsets, base_position or base_orientation)");
   }
@@ -396,219 +394,277 @@ IdentifyResult identify_model(const Setup& start, const std::vector<LabelledFram
                        options.base_position_prior_m, options.base_rotation_prior_rad}) {
     if (!(sigma > 0.0)) throw CalibrationError("calibrate: prior sigmas must be positive (infinity: no prior)");
   }
-  const int n_balls = start.chain.num_balls;
-  const int m = start.num_sensors();
-  const bool per_ball = options.moment && options.per_ball_moment;
-  const bool sensor_poses = options.sensor_position || options.sensor_orientation;
+  return noise_T;
+}
 
-  // Parameters, in internal units.
-  std::vector<double> chain_scale(1, 1.0), ball_scale(n_balls, 1.0);
-  std::vector<std::array<double, 3>> offset_uT(m);
-  for (int j = 0; j < m; ++j) {
-    for (int a = 0; a < 3; ++a) offset_uT[j][a] = start.sensors[j].offset_T[a] / kOffsetUnit_T;
-  }
-  std::array<double, 3> dp_mm{0, 0, 0}, w_mrad{0, 0, 0};
-  std::vector<std::array<double, 3>> sensor_dp_mm(m, {0, 0, 0}), sensor_w_mrad(m, {0, 0, 0});
-
-  std::vector<Eigen::Vector2d> centres;
-  const std::vector<int> index = shape_index(frames, &centres);
-  const int num_shapes = static_cast<int>(centres.size());
-  std::vector<FrameGeometry> geometry;
-  for (const Eigen::Vector2d& c : centres) geometry.push_back(frame_geometry(start, c));
-
-  ceres::Problem problem;
-  std::vector<ceres::ResidualBlockId> data_blocks;  // the measurements, without the priors
-  const double huber = options.huber_T / kResidualScale_T;
-  for (std::size_t f = 0; f < frames.size(); ++f) {
-    for (int j = 0; j < m; ++j) {
-      const Eigen::Vector3d q = frames[f].field_T.segment<3>(3 * j);
-      if (!q.allFinite()) continue;  // a missing reading: that sensor is left out of this frame
-      auto* functor = new SensorResidual{&geometry[index[f]], &start.chain.moment_Am2,
-                                         start.world_T_base.translation(), start.sensors[j].world_p_sensor_m, q,
-                                         start.sensors[j].world_R_sensor.transpose()};
-      auto* cost = new ceres::DynamicAutoDiffCostFunction<SensorResidual, 8>(functor);
-      for (int size : {1, n_balls, 3, 3, 3, 3, 3}) cost->AddParameterBlock(size);
-      cost->SetNumResiduals(3);
-      ceres::LossFunction* loss = huber > 0.0 ? new ceres::HuberLoss(huber) : nullptr;
-      data_blocks.push_back(problem.AddResidualBlock(
-          cost, loss,
-          {chain_scale.data(), ball_scale.data(), offset_uT[j].data(), dp_mm.data(), w_mrad.data(),
-           sensor_dp_mm[j].data(), sensor_w_mrad[j].data()}));
+// Model identification as two Ceres stages over one problem (the maths:
+// calibration.hpp). The parameter storage, in internal units, stays in
+// place: the problem points into it.
+class ModelIdentification {
+ public:
+  ModelIdentification(const Setup& start, const IdentifyOptions& options, double noise_T)
+      : start_(start),
+        options_(options),
+        n_balls_(start.chain.num_balls),
+        m_(start.num_sensors()),
+        noise_internal_(noise_T / kResidualScale_T),
+        chain_scale_(1, 1.0),
+        ball_scale_(n_balls_, 1.0),
+        offset_uT_(m_),
+        sensor_dp_mm_(m_, {0, 0, 0}),
+        sensor_w_mrad_(m_, {0, 0, 0}) {
+    for (int j = 0; j < m_; ++j) {
+      for (int a = 0; a < 3; ++a) offset_uT_[j][a] = start.sensors[j].offset_T[a] / kOffsetUnit_T;
     }
   }
-  if (data_blocks.empty()) throw CalibrationError("calibrate: no finite readings in the frames");
+  ModelIdentification(const ModelIdentification&) = delete;
+  ModelIdentification& operator=(const ModelIdentification&) = delete;
+
+  bool sensor_poses() const { return options_.sensor_position || options_.sensor_orientation; }
+  bool per_ball() const { return options_.moment && options_.per_ball_moment; }
+
+  // One residual block per frame and sensor with a finite reading.
+  void add_data(const std::vector<LabelledFrame>& frames) {
+    std::vector<Eigen::Vector2d> centres;
+    const std::vector<int> index = shape_index(frames, &centres);
+    num_shapes_ = static_cast<int>(centres.size());
+    for (const Eigen::Vector2d& c : centres) geometry_.push_back(frame_geometry(start_, c));
+    const double huber = options_.huber_T / kResidualScale_T;
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      for (int j = 0; j < m_; ++j) {
+        const Eigen::Vector3d q = frames[f].field_T.segment<3>(3 * j);
+        if (!q.allFinite()) continue;  // a missing reading: that sensor is left out of this frame
+        auto* functor = new SensorResidual{&geometry_[index[f]], &start_.chain.moment_Am2,
+                                           start_.world_T_base.translation(), start_.sensors[j].world_p_sensor_m, q,
+                                           start_.sensors[j].world_R_sensor.transpose()};
+        auto* cost = new ceres::DynamicAutoDiffCostFunction<SensorResidual, 8>(functor);
+        for (int size : {1, n_balls_, 3, 3, 3, 3, 3}) cost->AddParameterBlock(size);
+        cost->SetNumResiduals(3);
+        ceres::LossFunction* loss = huber > 0.0 ? new ceres::HuberLoss(huber) : nullptr;
+        data_blocks_.push_back(problem_.AddResidualBlock(
+            cost, loss,
+            {chain_scale_.data(), ball_scale_.data(), offset_uT_[j].data(), dp_mm_.data(), w_mrad_.data(),
+             sensor_dp_mm_[j].data(), sensor_w_mrad_[j].data()}));
+      }
+    }
+    if (data_blocks_.empty()) throw CalibrationError("calibrate: no finite readings in the frames");
+  }
 
   // Stage 1: chain scale, offsets, base pose. Per-ball scales and sensor
   // poses are fixed (a cold per-ball solve can fall into a minimum with a
-  // negative moment; sensor poses need the priors of stage 2).
-  std::vector<Block> fitted;
-  auto fit_or_fix = [&](double* data, int size, bool fit, std::vector<std::string> names, std::string unit,
-                        double to_si) {
-    if (!problem.HasParameterBlock(data)) return;
-    if (!fit) {
-      problem.SetParameterBlockConstant(data);
-      return;
+  // negative moment; sensor poses need the priors of stage 2). Refuses data
+  // that cannot identify the parameters: the column-normalised data
+  // Jacobian at the start must have full rank. Returns the iterations.
+  int solve_stage_one() {
+    fit_or_fix(chain_scale_.data(), 1, options_.moment, {"moment_scale"}, "1", 1.0);
+    problem_.SetParameterBlockConstant(ball_scale_.data());
+    for (int j = 0; j < m_; ++j) {
+      if (problem_.HasParameterBlock(sensor_dp_mm_[j].data())) problem_.SetParameterBlockConstant(sensor_dp_mm_[j].data());
+      if (problem_.HasParameterBlock(sensor_w_mrad_[j].data())) problem_.SetParameterBlockConstant(sensor_w_mrad_[j].data());
     }
-    std::vector<double> initial_si(size);
-    for (int i = 0; i < size; ++i) initial_si[i] = data[i] * to_si;
-    fitted.push_back({data, size, std::move(names), std::move(unit), to_si, std::move(initial_si)});
-  };
-  fit_or_fix(chain_scale.data(), 1, options.moment, {"moment_scale"}, "1", 1.0);
-  problem.SetParameterBlockConstant(ball_scale.data());
-  for (int j = 0; j < m; ++j) {
-    if (problem.HasParameterBlock(sensor_dp_mm[j].data())) problem.SetParameterBlockConstant(sensor_dp_mm[j].data());
-    if (problem.HasParameterBlock(sensor_w_mrad[j].data())) problem.SetParameterBlockConstant(sensor_w_mrad[j].data());
-  }
-  for (int j = 0; j < m; ++j) {
-    const std::string s = start.sensors[j].name;
-    fit_or_fix(offset_uT[j].data(), 3, options.offsets, {s + ".offset_x_T", s + ".offset_y_T", s + ".offset_z_T"}, "T",
-               kOffsetUnit_T);
-  }
-  fit_or_fix(dp_mm.data(), 3, options.base_position, {"base.position_x_m", "base.position_y_m", "base.position_z_m"}, "m",
-             kPositionUnit_m);
-  fit_or_fix(w_mrad.data(), 3, options.base_orientation,
-             {"base.rotation_x_rad", "base.rotation_y_rad", "base.rotation_z_rad"}, "rad", kRotationUnit_rad);
-
-  // Refuse data that cannot identify the parameters: the column-normalised
-  // data Jacobian at the start must have full rank.
-  const std::string more_shapes = "record labelled frames at more shapes, e.g. the paper's grid, or fit less";
-  {
-    const Flat flat = flatten(fitted);
-    const int num_readings = 3 * static_cast<int>(data_blocks.size());
+    for (int j = 0; j < m_; ++j) {
+      const std::string s = start_.sensors[j].name;
+      fit_or_fix(offset_uT_[j].data(), 3, options_.offsets, {s + ".offset_x_T", s + ".offset_y_T", s + ".offset_z_T"},
+                 "T", kOffsetUnit_T);
+    }
+    fit_or_fix(dp_mm_.data(), 3, options_.base_position,
+               {"base.position_x_m", "base.position_y_m", "base.position_z_m"}, "m", kPositionUnit_m);
+    fit_or_fix(w_mrad_.data(), 3, options_.base_orientation,
+               {"base.rotation_x_rad", "base.rotation_y_rad", "base.rotation_z_rad"}, "rad", kRotationUnit_rad);
+    const Flat flat = flatten(fitted_);
+    const int num_readings = 3 * static_cast<int>(data_blocks_.size());
     if (num_readings <= static_cast<int>(flat.names.size())) {
       throw CalibrationError("calibrate: " + std::to_string(num_readings) + " readings cannot fit " +
                              std::to_string(flat.names.size()) + " parameters; record more frames at more shapes");
     }
-    check_identifiable(problem, data_blocks, flat, options.min_reciprocal_condition, num_shapes, more_shapes);
+    check_identifiable(problem_, data_blocks_, flat, options_.min_reciprocal_condition, num_shapes_, kMoreShapes);
+    before_ = evaluate_residuals(problem_, data_blocks_);
+    return solve(problem_, options_);
   }
-  const ResidualStats before = evaluate_residuals(problem, data_blocks);
-  int iterations = solve(problem, options);
 
-  // Stage 2: sensor poses and per-ball scales, each with a Gaussian prior.
-  // Residuals are in units of kResidualScale_T, so a prior of sigma (internal
-  // units) weighs (noise_T / kResidualScale_T) / sigma: its information
-  // relative to the data is that of readings with noise_T, however well
-  // stage 1 fits. Infinite sigma: no prior.
-  const double noise_internal = noise_T / kResidualScale_T;
-  auto add_prior = [&](double* block, int size, double centre, double sigma_internal) {
-    if (std::isinf(sigma_internal)) return;
-    auto* prior = new ceres::DynamicAutoDiffCostFunction<GaussianPrior, 10>(
-        new GaussianPrior{size, centre, noise_internal / sigma_internal});
-    prior->AddParameterBlock(size);
-    prior->SetNumResiduals(size);
-    problem.AddResidualBlock(prior, nullptr, block);
-  };
-  if (sensor_poses || per_ball) {
-    for (int j = 0; j < m && sensor_poses; ++j) {
-      const std::string sn = start.sensors[j].name;
-      if (options.sensor_position && problem.HasParameterBlock(sensor_dp_mm[j].data())) {
-        problem.SetParameterBlockVariable(sensor_dp_mm[j].data());
-        add_prior(sensor_dp_mm[j].data(), 3, 0.0, options.sensor_position_prior_m / kPositionUnit_m);
-        fit_or_fix(sensor_dp_mm[j].data(), 3, true, {sn + ".position_x_m", sn + ".position_y_m", sn + ".position_z_m"},
+  // Stage 2 (when sensor poses or per-ball moments are fitted): those, each
+  // with a Gaussian prior. Returns the iterations (0: no stage 2).
+  int solve_stage_two() {
+    if (!sensor_poses() && !per_ball()) return 0;
+    for (int j = 0; j < m_ && sensor_poses(); ++j) {
+      const std::string sn = start_.sensors[j].name;
+      if (options_.sensor_position && problem_.HasParameterBlock(sensor_dp_mm_[j].data())) {
+        problem_.SetParameterBlockVariable(sensor_dp_mm_[j].data());
+        add_prior(sensor_dp_mm_[j].data(), 3, 0.0, options_.sensor_position_prior_m / kPositionUnit_m);
+        fit_or_fix(sensor_dp_mm_[j].data(), 3, true, {sn + ".position_x_m", sn + ".position_y_m", sn + ".position_z_m"},
                    "m", kPositionUnit_m);
       }
-      if (options.sensor_orientation && problem.HasParameterBlock(sensor_w_mrad[j].data())) {
-        problem.SetParameterBlockVariable(sensor_w_mrad[j].data());
-        add_prior(sensor_w_mrad[j].data(), 3, 0.0, options.sensor_rotation_prior_rad / kRotationUnit_rad);
-        fit_or_fix(sensor_w_mrad[j].data(), 3, true,
+      if (options_.sensor_orientation && problem_.HasParameterBlock(sensor_w_mrad_[j].data())) {
+        problem_.SetParameterBlockVariable(sensor_w_mrad_[j].data());
+        add_prior(sensor_w_mrad_[j].data(), 3, 0.0, options_.sensor_rotation_prior_rad / kRotationUnit_rad);
+        fit_or_fix(sensor_w_mrad_[j].data(), 3, true,
                    {sn + ".rotation_x_rad", sn + ".rotation_y_rad", sn + ".rotation_z_rad"}, "rad", kRotationUnit_rad);
       }
     }
-    if (sensor_poses) {
+    if (sensor_poses()) {
       // A common motion of all sensors is a base motion: the base's weak
       // prior (about the drawing) fixes that gauge.
-      if (options.base_position) add_prior(dp_mm.data(), 3, 0.0, options.base_position_prior_m / kPositionUnit_m);
-      if (options.base_orientation) {
-        add_prior(w_mrad.data(), 3, 0.0, options.base_rotation_prior_rad / kRotationUnit_rad);
+      if (options_.base_position) add_prior(dp_mm_.data(), 3, 0.0, options_.base_position_prior_m / kPositionUnit_m);
+      if (options_.base_orientation) {
+        add_prior(w_mrad_.data(), 3, 0.0, options_.base_rotation_prior_rad / kRotationUnit_rad);
       }
     }
-    if (per_ball) {
+    if (per_ball()) {
       // The ball scales free about the chain scale, which is then fixed (a
       // chain of touching dipoles seen from afar cannot tell alternating
       // per-ball deviations apart: without the prior they run off to +-100).
-      problem.SetParameterBlockConstant(chain_scale.data());
-      problem.SetParameterBlockVariable(ball_scale.data());
-      add_prior(ball_scale.data(), n_balls, 1.0, options.per_ball_prior_sigma);
+      problem_.SetParameterBlockConstant(chain_scale_.data());
+      problem_.SetParameterBlockVariable(ball_scale_.data());
+      add_prior(ball_scale_.data(), n_balls_, 1.0, options_.per_ball_prior_sigma);
       std::vector<std::string> ball_names;
-      for (int k = 0; k < n_balls; ++k) ball_names.push_back("moment_scale[" + std::to_string(k) + "]");
-      fitted.front() = Block{ball_scale.data(), n_balls, ball_names, "1", chain_scale[0],
-                             std::vector<double>(n_balls, 1.0)};
+      for (int k = 0; k < n_balls_; ++k) ball_names.push_back("moment_scale[" + std::to_string(k) + "]");
+      fitted_.front() = Block{ball_scale_.data(), n_balls_, ball_names, "1", chain_scale_[0],
+                              std::vector<double>(n_balls_, 1.0)};
     }
-    iterations += solve(problem, options);
-  }
-  for (double s : chain_scale) {
-    if (!(s > 0.0)) throw CalibrationError("calibrate: the fit gave a non-positive moment; check the labels and units");
-  }
-  for (double s : ball_scale) {
-    if (!(s > 0.0)) throw CalibrationError("calibrate: the fit gave a non-positive moment; check the labels and units");
+    return solve(problem_, options_);
   }
 
-  // Every fitted parameter must be identified by the data and the priors
-  // together; no pseudo-inverse hides a null direction.
-  const Flat flat = flatten(fitted);
-  std::vector<ceres::ResidualBlockId> all_blocks;
-  problem.GetResidualBlocks(&all_blocks);
-  check_identifiable(problem, all_blocks, flat, options.min_reciprocal_condition, num_shapes,
-                     sensor_poses ? "give the sensor poses and the base priors, or fit less" : more_shapes);
+  // Refuses a non-positive moment, then a fitted parameter the data and the
+  // priors together do not identify (no pseudo-inverse hides a null
+  // direction).
+  void check_solution() {
+    for (double s : chain_scale_) {
+      if (!(s > 0.0)) throw CalibrationError("calibrate: the fit gave a non-positive moment; check the labels and units");
+    }
+    for (double s : ball_scale_) {
+      if (!(s > 0.0)) throw CalibrationError("calibrate: the fit gave a non-positive moment; check the labels and units");
+    }
+    std::vector<ceres::ResidualBlockId> all_blocks;
+    problem_.GetResidualBlocks(&all_blocks);
+    check_identifiable(problem_, all_blocks, flatten(fitted_), options_.min_reciprocal_condition, num_shapes_,
+                       sensor_poses() ? "give the sensor poses and the base priors, or fit less" : kMoreShapes);
+  }
 
-  // Uncertainties: (J^T J)^-1 of data and priors, times sigma^2 with sigma
-  // the larger of the data residual RMS (priors excluded, per degree of
+  // The residuals before and after, and every fitted parameter with its
+  // uncertainty: (J^T J)^-1 of data and priors, times sigma^2 with sigma the
+  // larger of the data residual RMS (priors excluded, per degree of
   // freedom) and noise_T, the noise the priors were weighed against.
-  const ResidualStats after = evaluate_residuals(problem, data_blocks);
-  const int num_fitted = static_cast<int>(flat.names.size());
-  const double dof = std::max(1, after.count - num_fitted);
-  const double variance = std::max(after.sum2 / dof, noise_internal * noise_internal);
-  ceres::Covariance::Options cov_options;
-  cov_options.algorithm_type = ceres::DENSE_SVD;
-  cov_options.num_threads = 1;
-  ceres::Covariance covariance(cov_options);
-  std::vector<std::pair<const double*, const double*>> pairs;
-  for (double* b : flat.blocks) pairs.emplace_back(b, b);
-  if (!covariance.Compute(pairs, &problem)) {
-    throw CalibrationError("calibrate: the parameter covariance is rank deficient at the solution; the data cannot "
-                           "identify every fitted parameter (record frames at more shapes, or fit less)");
-  }
-
-  IdentifyResult result;
-  result.frames = static_cast<int>(frames.size());
-  result.shapes = num_shapes;
-  result.iterations = iterations;
-  result.rms_before_T = before.rms() * kResidualScale_T;
-  result.rms_after_T = after.rms() * kResidualScale_T;
-  for (const Block& b : fitted) {
-    std::vector<double> cov(b.size * b.size);
-    covariance.GetCovarianceBlock(b.data, b.data, cov.data());
-    for (int i = 0; i < b.size; ++i) {
-      IdentifiedParameter param;
-      param.name = b.names[i];
-      param.unit = b.unit;
-      param.initial = b.initial_si[i];
-      param.value = b.data[i] * b.to_si;
-      param.std = std::sqrt(std::max(0.0, cov[i * b.size + i] * variance)) * b.to_si;
-      result.parameters.push_back(param);
+  void report(IdentifyResult& result) {
+    const Flat flat = flatten(fitted_);
+    const ResidualStats after = evaluate_residuals(problem_, data_blocks_);
+    const int num_fitted = static_cast<int>(flat.names.size());
+    const double dof = std::max(1, after.count - num_fitted);
+    const double variance = std::max(after.sum2 / dof, noise_internal_ * noise_internal_);
+    ceres::Covariance::Options cov_options;
+    cov_options.algorithm_type = ceres::DENSE_SVD;
+    cov_options.num_threads = 1;
+    ceres::Covariance covariance(cov_options);
+    std::vector<std::pair<const double*, const double*>> pairs;
+    for (double* b : flat.blocks) pairs.emplace_back(b, b);
+    if (!covariance.Compute(pairs, &problem_)) {
+      throw CalibrationError("calibrate: the parameter covariance is rank deficient at the solution; the data cannot "
+                             "identify every fitted parameter (record frames at more shapes, or fit less)");
+    }
+    result.shapes = num_shapes_;
+    result.rms_before_T = before_.rms() * kResidualScale_T;
+    result.rms_after_T = after.rms() * kResidualScale_T;
+    for (const Block& b : fitted_) {
+      std::vector<double> cov(b.size * b.size);
+      covariance.GetCovarianceBlock(b.data, b.data, cov.data());
+      for (int i = 0; i < b.size; ++i) {
+        IdentifiedParameter param;
+        param.name = b.names[i];
+        param.unit = b.unit;
+        param.initial = b.initial_si[i];
+        param.value = b.data[i] * b.to_si;
+        param.std = std::sqrt(std::max(0.0, cov[i * b.size + i] * variance)) * b.to_si;
+        result.parameters.push_back(param);
+      }
     }
   }
 
   // The calibrated setup: moments, offsets, base pose and sensor poses.
-  Setup out = start;
-  for (int k = 0; k < n_balls; ++k) out.chain.moment_Am2[k] = start.chain.moment_Am2[k] * chain_scale[0] * ball_scale[k];
-  auto vec = [](const std::array<double, 3>& v, double unit) -> Eigen::Vector3d {
-    return Eigen::Vector3d(v[0], v[1], v[2]) * unit;
-  };
-  for (int j = 0; j < m; ++j) {
-    out.sensors[j].offset_T = vec(offset_uT[j], kOffsetUnit_T);
-    const Eigen::Vector3d dp = vec(sensor_dp_mm[j], kPositionUnit_m), w = vec(sensor_w_mrad[j], kRotationUnit_rad);
-    out.sensors[j].world_p_sensor_m += dp;
-    out.sensors[j].world_R_sensor = exp_so3(w) * start.sensors[j].world_R_sensor;
-    result.sensor_dp_m.push_back(dp);
-    result.sensor_w_rad.push_back(w);
+  void apply(IdentifyResult& result) const {
+    Setup out = start_;
+    for (int k = 0; k < n_balls_; ++k) {
+      out.chain.moment_Am2[k] = start_.chain.moment_Am2[k] * chain_scale_[0] * ball_scale_[k];
+    }
+    auto vec = [](const std::array<double, 3>& v, double unit) -> Eigen::Vector3d {
+      return Eigen::Vector3d(v[0], v[1], v[2]) * unit;
+    };
+    for (int j = 0; j < m_; ++j) {
+      out.sensors[j].offset_T = vec(offset_uT_[j], kOffsetUnit_T);
+      const Eigen::Vector3d dp = vec(sensor_dp_mm_[j], kPositionUnit_m), w = vec(sensor_w_mrad_[j], kRotationUnit_rad);
+      out.sensors[j].world_p_sensor_m += dp;
+      out.sensors[j].world_R_sensor = exp_so3(w) * start_.sensors[j].world_R_sensor;
+      result.sensor_dp_m.push_back(dp);
+      result.sensor_w_rad.push_back(w);
+    }
+    result.base_dp_m = vec(dp_mm_, kPositionUnit_m);
+    result.base_w_rad = vec(w_mrad_, kRotationUnit_rad);
+    out.world_T_base.linear() = exp_so3(result.base_w_rad) * start_.world_T_base.linear();
+    out.world_T_base.translation() = start_.world_T_base.translation() + result.base_dp_m;
+    out.region_gains.clear();
+    result.setup = out;
   }
-  result.base_dp_m = vec(dp_mm, kPositionUnit_m);
-  result.base_w_rad = vec(w_mrad, kRotationUnit_rad);
-  out.world_T_base.linear() = exp_so3(result.base_w_rad) * start.world_T_base.linear();
-  out.world_T_base.translation() = start.world_T_base.translation() + result.base_dp_m;
-  out.region_gains.clear();
-  result.setup = out;
+
+ private:
+  static constexpr const char* kMoreShapes =
+      "record labelled frames at more shapes, e.g. the paper's grid, or fit less";
+
+  // A block in the problem is fitted (recorded with its initial SI values)
+  // or held constant.
+  void fit_or_fix(double* data, int size, bool fit, std::vector<std::string> names, std::string unit, double to_si) {
+    if (!problem_.HasParameterBlock(data)) return;
+    if (!fit) {
+      problem_.SetParameterBlockConstant(data);
+      return;
+    }
+    std::vector<double> initial_si(size);
+    for (int i = 0; i < size; ++i) initial_si[i] = data[i] * to_si;
+    fitted_.push_back({data, size, std::move(names), std::move(unit), to_si, std::move(initial_si)});
+  }
+
+  // Residuals are in units of kResidualScale_T, so a prior of sigma
+  // (internal units) weighs (noise_T / kResidualScale_T) / sigma: its
+  // information relative to the data is that of readings with noise_T,
+  // however well stage 1 fits. Infinite sigma: no prior.
+  void add_prior(double* block, int size, double centre, double sigma_internal) {
+    if (std::isinf(sigma_internal)) return;
+    auto* prior = new ceres::DynamicAutoDiffCostFunction<GaussianPrior, 10>(
+        new GaussianPrior{size, centre, noise_internal_ / sigma_internal});
+    prior->AddParameterBlock(size);
+    prior->SetNumResiduals(size);
+    problem_.AddResidualBlock(prior, nullptr, block);
+  }
+
+  const Setup& start_;
+  const IdentifyOptions& options_;
+  const int n_balls_, m_;
+  const double noise_internal_;
+  // Parameters, in internal units.
+  std::vector<double> chain_scale_, ball_scale_;
+  std::vector<std::array<double, 3>> offset_uT_;
+  std::array<double, 3> dp_mm_{0, 0, 0}, w_mrad_{0, 0, 0};
+  std::vector<std::array<double, 3>> sensor_dp_mm_, sensor_w_mrad_;
+  std::vector<FrameGeometry> geometry_;  // per distinct shape
+  int num_shapes_ = 0;
+  ceres::Problem problem_;
+  std::vector<ceres::ResidualBlockId> data_blocks_;  // the measurements, without the priors
+  std::vector<Block> fitted_;
+  ResidualStats before_;
+};
+
+}  // namespace
+
+IdentifyResult identify_model(const Setup& start, const std::vector<LabelledFrame>& frames,
+                              const IdentifyOptions& options) {
+  check_frames(start, frames, "calibrate");
+  const double noise_T = checked_reference_noise_T(start, options);
+  ModelIdentification id(start, options, noise_T);
+  id.add_data(frames);
+  IdentifyResult result;
+  result.frames = static_cast<int>(frames.size());
+  result.iterations = id.solve_stage_one();
+  result.iterations += id.solve_stage_two();
+  id.check_solution();
+  id.report(result);
+  id.apply(result);
   return result;
 }
 

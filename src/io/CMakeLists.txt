@@ -13,6 +13,11 @@ endif()
 add_library(ballchain_io STATIC serial_port.cpp frame_stream.cpp)
 add_library(ballchain::io ALIAS ballchain_io)
 set_target_properties(ballchain_io PROPERTIES EXPORT_NAME io)
-target_include_directories(ballchain_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+target_include_directories(ballchain_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+                           $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(ballchain_io PUBLIC ballchain::wire)
 target_compile_options(ballchain_io PRIVATE ${BALLCHAIN_WARNINGS})
+install(TARGETS ballchain_io EXPORT ballchainTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+ballchain_pkg_config(io DESCRIPTION "serial port and frame stream (POSIX)" REQUIRES ballchain-wire
+                     LIBS "-L\${libdir} -lballchain_io")

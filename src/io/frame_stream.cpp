@@ -63,7 +63,6 @@ StreamEvent FrameStream::push(std::uint8_t byte, std::int64_t host_utime, std::i
   }
   if (decoder_.type == BALLCHAIN_WIRE_TYPE_DATA) {
     if (!ballchain_wire_unpack_data(decoder_.buffer, decoder_.length, &wire_data_)) {
-      ++stats_.frames_malformed;
       return StreamEvent::kMalformed;
     }
     convert(wire_data_, host_utime, arrival_ns);
@@ -85,10 +84,8 @@ StreamEvent FrameStream::on_frame() {
       ++stats_.error_frames;
       return StreamEvent::kError;
     default:
-      ++stats_.other_frames;
       return StreamEvent::kOther;
   }
-  ++stats_.frames_malformed;
   return StreamEvent::kMalformed;
 }
 

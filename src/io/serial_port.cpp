@@ -77,13 +77,12 @@ long baud_to_speed(int baud) {
 SerialPort::~SerialPort() { close(); }
 
 SerialPort::SerialPort(SerialPort&& other) noexcept
-    : fd_(std::exchange(other.fd_, -1)), path_(std::move(other.path_)) {}
+    : fd_(std::exchange(other.fd_, -1)) {}
 
 SerialPort& SerialPort::operator=(SerialPort&& other) noexcept {
   if (this != &other) {
     close();
     fd_ = std::exchange(other.fd_, -1);
-    path_ = std::move(other.path_);
   }
   return *this;
 }
@@ -128,7 +127,6 @@ void SerialPort::open(const std::string& path, int baud) {
   ioctl(fd, TIOCEXCL);  // further opens fail with EBUSY (not for root; flock covers that)
   tcflush(fd, TCIFLUSH);
   fd_ = fd;
-  path_ = path;
 }
 
 void SerialPort::close() {

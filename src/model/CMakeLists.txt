@@ -7,3 +7,4 @@
 # TinySolver only (no libceres, no yaml-cpp).
 ballchain_library(model SOURCES estimator_instances.cpp PUBLIC Eigen3::Eigen)
 target_include_directories(ballchain_model SYSTEM PUBLIC $<TARGET_PROPERTY:Ceres::ceres,INTERFACE_INCLUDE_DIRECTORIES>)
+target_include_directories(ballchain_model PUBLIC $<BUILD_INTERFACE:${BALLCHAIN_GENERATED_INCLUDE_DIR}>)

@@ -21,7 +21,13 @@ set_target_properties(ballchain_wire PROPERTIES EXPORT_NAME wire C_STANDARD 99 C
                       C_EXTENSIONS OFF)
 target_include_directories(ballchain_wire PUBLIC
   $<BUILD_INTERFACE:${BALLCHAIN_WIRE_DIR}>
-  $<BUILD_INTERFACE:${BALLCHAIN_WIRE_FORWARD_DIR}>)
+  $<BUILD_INTERFACE:${BALLCHAIN_WIRE_FORWARD_DIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_options(ballchain_wire PRIVATE ${BALLCHAIN_WARNINGS})
+# Installed as ballchain/wire.h (the forwarding header) beside ballchain/ballchain_wire.h.
+install(TARGETS ballchain_wire EXPORT ballchainTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(FILES ${BALLCHAIN_WIRE_DIR}/ballchain_wire.h ${BALLCHAIN_WIRE_FORWARD_DIR}/ballchain/wire.h
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ballchain)
+ballchain_pkg_config(wire DESCRIPTION "board/host protocol (C99)" LIBS "-L\${libdir} -lballchain_wire")
 set(BALLCHAIN_WIRE_GOLDEN_DIR ${PROJECT_SOURCE_DIR}/test/data/wire CACHE INTERNAL
     "Golden frames of the wire protocol")

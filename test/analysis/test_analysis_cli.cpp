@@ -24,7 +24,7 @@
 namespace ballchain {
 namespace {
 
-constexpr double kDeg = kPi / 180.0;
+constexpr double kDeg = kRadPerDeg;
 const std::string kConfigI = BALLCHAIN_CALIB_DIR "/paper_config_I.yaml";
 
 using ballchain::testing::CliRun;

@@ -21,7 +21,7 @@
 namespace ballchain {
 namespace {
 
-constexpr double kDeg = kPi / 180.0;
+constexpr double kDeg = kRadPerDeg;
 
 ballchain::Setup config_I() { return load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml"); }
 

@@ -207,7 +207,7 @@ TEST(IdentifyNoise, DefaultIsTheSetupsReadingNoise) {
   std::mt19937_64 rng(9);
   std::vector<LabelledFrame> frames;
   for (const Eigen::Vector2d& deg : paper_experiment_grid_deg()) {
-    const Eigen::Vector2d g = gamma_from_phi_psi(deg[0] * kPi / 180, deg[1] * kPi / 180);
+    const Eigen::Vector2d g = gamma_from_phi_psi(deg[0] * kRadPerDeg, deg[1] * kRadPerDeg);
     for (int k = 0; k < 3; ++k) frames.push_back({g, rig.frame(g, rng)});
   }
   IdentifyOptions poses;

@@ -1,25 +1,60 @@
-# Installs ballchain from BUILD_DIR into a private prefix, then configures,
-# builds and runs a tiny outside project against it.
+# Installs ballchain from BUILD_DIR into a private prefix, then builds and
+# runs an outside project against every installed component (CMake package
+# and pkg-config files) and the README's library example, extracted from
+# README.md itself so the README cannot drift from the API.
 file(REMOVE_RECURSE ${WORK_DIR})
-execute_process(COMMAND ${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${WORK_DIR}/prefix
-                RESULT_VARIABLE rc)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "install failed")
+set(prefix ${WORK_DIR}/prefix)
+function(run what)
+  execute_process(COMMAND ${ARGN} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "${what} failed (${rc}):\n${out}\n${err}")
+  endif()
+  message(STATUS "${what}: ok ${out}")
+endfunction()
+run("install" ${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${prefix})
+
+# The README's example: the ```cpp block after <!-- readme-snippet: library -->.
+file(READ ${SOURCE_DIR}/README.md readme)
+string(FIND "${readme}" "<!-- readme-snippet: library -->" at)
+if(at EQUAL -1)
+  message(FATAL_ERROR "README.md has no <!-- readme-snippet: library --> marker")
 endif()
-execute_process(COMMAND ${CMAKE_COMMAND} -S ${SOURCE_DIR}/test/install_consumer/consumer
-                  -B ${WORK_DIR}/build -G ${GENERATOR}
-                  -DCMAKE_PREFIX_PATH=${WORK_DIR}/prefix -DCMAKE_BUILD_TYPE=Release
-                RESULT_VARIABLE rc)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "consumer configure failed")
+string(SUBSTRING "${readme}" ${at} -1 rest)
+string(FIND "${rest}" "```cpp\n" open)
+string(FIND "${rest}" "\n```\n" close)
+if(open EQUAL -1 OR close EQUAL -1 OR close LESS open)
+  message(FATAL_ERROR "README.md: no ```cpp block after the readme-snippet marker")
 endif()
-execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR}/build RESULT_VARIABLE rc)
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "consumer build failed")
+math(EXPR start "${open} + 7")
+math(EXPR length "${close} - ${start} + 1")
+string(SUBSTRING "${rest}" ${start} ${length} snippet)
+file(WRITE ${WORK_DIR}/readme_snippet.cpp "${snippet}")
+
+run("configure the consumer" ${CMAKE_COMMAND} -S ${SOURCE_DIR}/test/install_consumer/consumer -B ${WORK_DIR}/build
+    -G ${GENERATOR} -DCMAKE_PREFIX_PATH=${prefix} -DCMAKE_BUILD_TYPE=Release -DWITH_LCM=${WITH_LCM}
+    -DREADME_SNIPPET=${WORK_DIR}/readme_snippet.cpp)
+run("build the consumer" ${CMAKE_COMMAND} --build ${WORK_DIR}/build)
+# The installed package must not lean on the source tree: hide it from calib_file().
+run("every component" ${CMAKE_COMMAND} -E env BALLCHAIN_CALIB_DIR= ${WORK_DIR}/build/consumer)
+run("the README example" ${WORK_DIR}/build/readme_snippet)
+if(WITH_LCM)
+  run("lcm" ${WORK_DIR}/build/consumer_lcm)
 endif()
-execute_process(COMMAND ${WORK_DIR}/build/consumer ${SOURCE_DIR}/calib/paper_config_I.yaml
-                RESULT_VARIABLE rc OUTPUT_VARIABLE out)
-message(STATUS "consumer says: ${out}")
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "consumer run failed")
+
+# pkg-config: the same example built with the installed (relocatable) .pc files only.
+find_program(PKG_CONFIG pkg-config)
+find_program(CXX_COMPILER c++)
+if(PKG_CONFIG AND CXX_COMPILER)
+  set(ENV{PKG_CONFIG_PATH} ${prefix}/lib/pkgconfig)
+  execute_process(COMMAND ${PKG_CONFIG} --cflags --libs ballchain-setup
+                  RESULT_VARIABLE rc OUTPUT_VARIABLE flags OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_VARIABLE err)
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "pkg-config ballchain-setup failed: ${err}")
+  endif()
+  separate_arguments(flags UNIX_COMMAND "${flags}")
+  run("pkg-config build" ${CXX_COMPILER} -std=c++17 -O1 ${WORK_DIR}/readme_snippet.cpp -o ${WORK_DIR}/readme_pc ${flags})
+  run("pkg-config example" ${WORK_DIR}/readme_pc)
+  foreach(pc model setup simulation calibration analysis core wire io)
+    run("pkg-config ballchain-${pc}" ${PKG_CONFIG} --exists --print-errors ballchain-${pc})
+  endforeach()
 endif()

@@ -50,7 +50,8 @@ endif()
 
 if(TARGET ballchain_simavr_board AND TARGET ballchain_wire)
   add_executable(test_simavr_tool test_simavr_tool.cpp)
-  target_link_libraries(test_simavr_tool PRIVATE ballchain::wire GTest::gtest_main)
+  # ballchain_sim_field: sweep_gamma and the core's estimator, for the sweep test.
+  target_link_libraries(test_simavr_tool PRIVATE ballchain_sim_field ballchain::wire GTest::gtest_main)
   target_compile_options(test_simavr_tool PRIVATE ${BALLCHAIN_WARNINGS})
   target_compile_definitions(test_simavr_tool PRIVATE
     BALLCHAIN_SIMAVR_TOOL="$<TARGET_FILE:ballchain_simavr_board>"

@@ -25,7 +25,7 @@
 
 namespace ballchain::sim::test {
 
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kDeg = ballchain::kRadPerDeg;
 
 struct Frame {
   uint8_t type;
@@ -73,7 +73,7 @@ class BoardRig {
   explicit BoardRig(const RigOptions& o = RigOptions())
       : options(o),
         setup(load_setup(std::string(BALLCHAIN_CALIB_DIR) + "/paper_config_I.yaml")),
-        model(setup),
+        model(rig_model(setup)),
         field(std::make_unique<ChainFieldSource>(setup, o.trajectory, o.background_T)) {
     std::vector<uint8_t> addrs;
     for (const auto& s : setup.sensors) addrs.push_back(static_cast<uint8_t>(s.i2c_address));

@@ -427,20 +427,24 @@ TEST(SimavrBoard, I2cOperationsTakeTheirBusTimeAt400kHz) {
   EXPECT_LT(w.bus_utilisation, 1.0);
 }
 
-// A moving shape: every OK sample equals the forward model at the end of
-// its own conversion (no noise here, so within half a step), and
-// QUERY_INFO is answered within 20 ms.
+// A moving shape (the sweep, sweep_gamma, at 0.5 s per period: psi 0 -> 150
+// deg at 0.75 s -> 0 at 1 s while phi turns 240 deg/s): every OK sample
+// equals the forward model at the end of its own conversion (no noise here,
+// so within half a step), and QUERY_INFO is answered within 20 ms. The
+// window stays clear of the straight chain at t = 0.5 and 1 s: there the
+// field stands still, noise-free conversions repeat the same words and a
+// sample cannot be told from its neighbours' conversions (at 1 s per period,
+// phi turns too slowly at the top of psi for the same reason).
 TEST(SimavrBoard, FollowsASweepSampledAtEachConversionsEnd) {
   RigOptions o;
   o.trajectory.kind = Trajectory::Kind::kSweep;
-  o.trajectory.psi_rad = 90 * kDeg;
   o.trajectory.sweep_period_s = 0.5;
   o.datasheet_noise = false;
   BoardRig rig(o);
   ASSERT_TRUE(rig.run_until(0.3));
   const double t_cmd = rig.board->now_s();
   rig.send(BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO, nullptr, 0);
-  const WindowStats w = rig.run_window(0.3, 1.3);
+  const WindowStats w = rig.run_window(0.55, 0.95);
   print_window("sweep", w);
   bool answered = false;
   for (const auto& i : rig.infos(t_cmd)) answered |= i.first->t_s < t_cmd + 0.02;

@@ -3,6 +3,10 @@
 // samples OK, the rest at most NO_SAMPLE) at the firmware's rate. The rate is measured on the frames' own clock
 // (board_utime, emulated time), never on the wall clock: ctest runs tests in
 // parallel on busy cores and the emulator may fall behind real time.
+//
+// --trajectory sweep bends the chain as ballchain_sim's sweep does
+// (sweep_gamma, sim/field_source.hpp): the per-frame estimate of the frames
+// on the pty follows psi from straight to 150 deg and back, not a constant.
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -12,12 +16,17 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <string>
 #include <vector>
 
+#include "ballchain/setup.hpp"
+#include "ballchain/shape_estimator.hpp"
 #include "ballchain/wire.h"
+#include "field_source.hpp"
 
 TEST(SimavrTool, PrintsItsPtyFirstAndStreamsFramesThere) {
   const std::string cmd = std::string(BALLCHAIN_SIMAVR_TOOL) + " --setup " + BALLCHAIN_CALIB_DIR +
@@ -100,5 +109,110 @@ TEST(SimavrTool, PrintsItsPtyFirstAndStreamsFramesThere) {
               (last_utime - first_utime) * 1e-6, rate_hz);
   EXPECT_GE(rate_hz, 200.0);
   EXPECT_LE(rate_hz, 800.0);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "clean exit on SIGTERM";
+}
+
+// The demo's `--simavr` run (--trajectory sweep, no --psi-deg) once showed a
+// straight chain whose phi jumped at random: the sweep only turned phi at
+// the default psi 0. Now the sweep is ballchain_sim's; the estimates from
+// the tool's frames must cover psi from near 0 to near 150 deg and follow
+// sweep_gamma at each sample's time.
+TEST(SimavrTool, SweepBendsTheChainLikeBallchainSim) {
+  constexpr double kPeriod_s = 2.0, kDeg = ballchain::kRadPerDeg;
+  const std::string setup_path = std::string(BALLCHAIN_CALIB_DIR) + "/paper_config_I.yaml";
+  const std::string cmd = std::string(BALLCHAIN_SIMAVR_TOOL) + " --setup " + setup_path +
+                          " --trajectory sweep --sweep-period-s 2 --noise-uT 0.5 --duration-s 2.6";
+  const ballchain::Setup setup = ballchain::load_setup(setup_path);
+  ASSERT_EQ(setup.num_sensors(), 4);
+  ballchain::ShapeEstimator<12> estimator(ballchain::rig_model(setup));
+
+  int pipefd[2];
+  ASSERT_EQ(pipe(pipefd), 0);
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    dup2(pipefd[1], 1);
+    close(pipefd[0]);
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  close(pipefd[1]);
+  FILE* out = fdopen(pipefd[0], "r");
+  char line[512] = {0};
+  ASSERT_NE(fgets(line, sizeof line, out), nullptr);
+  const std::string first(line);
+  ASSERT_EQ(first.rfind("pty: ", 0), 0u) << first;
+  const std::string path = first.substr(5, first.find('\n') - 5);
+  const int fd = open(path.c_str(), O_RDWR | O_NOCTTY);
+  ASSERT_GE(fd, 0) << path;
+  termios tio;
+  tcgetattr(fd, &tio);
+  cfmakeraw(&tio);
+  tcsetattr(fd, TCSANOW, &tio);
+
+  std::vector<uint8_t> buf(BALLCHAIN_WIRE_MAX_PAYLOAD);
+  ballchain_wire_decoder_t dec;
+  ballchain_wire_decoder_init(&dec, buf.data(), buf.size());
+  int frames = 0, estimated = 0;
+  double psi_min = 1e9, psi_max = -1e9, last_t_s = 0;
+  std::vector<double> psi_err_deg;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  uint8_t chunk[4096];
+  bool done = false;
+  // Until 2.2 s of board time: more than one period of psi (0 -> 150 deg at 1 s -> 0 at 2 s).
+  while (!done && std::chrono::steady_clock::now() < deadline) {
+    pollfd p{fd, POLLIN, 0};
+    if (poll(&p, 1, 50) <= 0) continue;
+    const ssize_t n = read(fd, chunk, sizeof chunk);
+    if (n <= 0) break;
+    for (ssize_t i = 0; i < n && !done; ++i) {
+      if (ballchain_wire_decoder_push(&dec, chunk[i]) != BALLCHAIN_WIRE_OK) continue;
+      if (dec.type != BALLCHAIN_WIRE_TYPE_DATA) continue;
+      ballchain_wire_data_t d;
+      ASSERT_EQ(ballchain_wire_unpack_data(dec.buffer, dec.length, &d), 1);
+      ++frames;
+      last_t_s = d.board_utime * 1e-6;
+      if (last_t_s >= 2.2) done = true;
+      if (d.num_sensors != 4) continue;
+      Eigen::Matrix<double, 12, 1> q;
+      double t_sum_s = 0;
+      bool all_ok = true;
+      for (int j = 0; j < 4 && all_ok; ++j) {
+        const ballchain_wire_sample_t& s = d.sensors[j];
+        all_ok = s.status == BALLCHAIN_SENSOR_OK;
+        const uint16_t raw[3] = {s.raw_x, s.raw_y, s.raw_z};
+        const uint8_t res[3] = {s.res_x, s.res_y, s.res_z};
+        for (int a = 0; a < 3 && all_ok; ++a) {
+          all_ok = ballchain_wire_counts_to_tesla(raw[a], static_cast<uint8_t>(a), s.gain_sel, res[a], s.hallconf,
+                                                  &q(3 * j + a)) == 1;
+        }
+        t_sum_s += s.sample_utime * 1e-6;
+      }
+      if (!all_ok) continue;
+      const ballchain::ShapeEstimate e = estimator.track(q);
+      if (!e.usable()) continue;
+      ++estimated;
+      psi_min = std::min(psi_min, e.psi_rad);
+      psi_max = std::max(psi_max, e.psi_rad);
+      const double psi_true = ballchain::sim::sweep_gamma(t_sum_s / 4, kPeriod_s).norm();
+      psi_err_deg.push_back(std::abs(e.psi_rad - psi_true) / kDeg);
+    }
+  }
+  kill(pid, SIGTERM);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  close(fd);
+  fclose(out);
+  ASSERT_TRUE(done) << "frames up to 2.2 s of board time; got " << frames << " frames up to " << last_t_s << " s";
+  ASSERT_GT(estimated, 200) << "usable estimates of " << frames << " frames";
+  std::sort(psi_err_deg.begin(), psi_err_deg.end());
+  const double median_err = psi_err_deg[psi_err_deg.size() / 2];
+  const double p95_err = psi_err_deg[psi_err_deg.size() * 95 / 100];
+  std::printf("[ measured ] %d frames, %d estimates over %.2f s: psi %.1f..%.1f deg, |psi - sweep| median %.2f, "
+              "p95 %.2f deg\n",
+              frames, estimated, last_t_s, psi_min / kDeg, psi_max / kDeg, median_err, p95_err);
+  EXPECT_LT(psi_min, 20 * kDeg) << "the sweep starts (and returns to) straight";
+  EXPECT_GT(psi_max, 130 * kDeg) << "the sweep bends the chain to 150 deg; a constant psi fails here";
+  EXPECT_LT(median_err, 3.0) << "the estimates follow sweep_gamma(t), the sweep of ballchain_sim";
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "clean exit on SIGTERM";
 }

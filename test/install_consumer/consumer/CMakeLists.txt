@@ -1,6 +1,20 @@
 cmake_minimum_required(VERSION 3.22)
-project(ballchain_consumer LANGUAGES CXX)
+project(ballchain_consumer LANGUAGES C CXX)
+# An outside project against the installed package: every component, and the
+# README's library example (README_SNIPPET, extracted by run.cmake).
 set(CMAKE_CXX_STANDARD 17)
-find_package(ballchain CONFIG REQUIRED)
+set(components model setup simulation calibration analysis core wire io)
+if(WITH_LCM)
+  list(APPEND components lcm)
+endif()
+find_package(ballchain 0.1 CONFIG REQUIRED COMPONENTS ${components})
 add_executable(consumer main.cpp)
-target_link_libraries(consumer PRIVATE ballchain::core)
+target_link_libraries(consumer PRIVATE ballchain::model ballchain::setup ballchain::simulation
+                      ballchain::calibration ballchain::analysis ballchain::io ballchain::wire)
+target_compile_definitions(consumer PRIVATE CALIB_DIR="${ballchain_CALIB_DIR}")
+if(WITH_LCM)
+  add_executable(consumer_lcm main_lcm.cpp)
+  target_link_libraries(consumer_lcm PRIVATE ballchain::lcm)
+endif()
+add_executable(readme_snippet ${README_SNIPPET})
+target_link_libraries(readme_snippet PRIVATE ballchain::model ballchain::setup)

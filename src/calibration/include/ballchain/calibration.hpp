@@ -39,6 +39,7 @@
 #include <string>
 #include <vector>
 
+#include "ballchain/constants.hpp"
 #include "ballchain/labelled_frame.hpp"
 #include "ballchain/setup.hpp"
 
@@ -99,9 +100,9 @@ struct IdentifyOptions {
   bool sensor_position = false;
   bool sensor_orientation = false;
   double sensor_position_prior_m = 0.5e-3;
-  double sensor_rotation_prior_rad = 1.0 * 3.14159265358979323846 / 180.0;
+  double sensor_rotation_prior_rad = 1.0 * kRadPerDeg;
   double base_position_prior_m = 5e-3;
-  double base_rotation_prior_rad = 3.0 * 3.14159265358979323846 / 180.0;
+  double base_rotation_prior_rad = 3.0 * kRadPerDeg;
   /// (Prior sigmas must be positive; infinity means no prior.)
   /// RMS noise of one reading, tesla, that the priors are weighed against
   /// and the floor of the sigma the covariance is scaled by. 0 (default):

@@ -143,6 +143,38 @@ Vector3<T> tangent_in_base(const Vector2<T>& gamma, double a, const BendTerms<T>
   return Vector3<T>(aa * gy * b.sinc_theta, -aa * gx * b.sinc_theta, b.cos_theta);
 }
 
+/// One ball of a walk along the chain (world axes, before the base offset).
+template <typename T>
+struct ChainPoint {
+  Vector3<T> c;                  ///< centre minus the base point: d sum_{i<=k} t_i, m
+  Vector3<T> t;                  ///< unit tangent (and magnetisation direction) R_B u_k
+  Eigen::Matrix<T, 3, 2> dc_gamma;  ///< dc / dgamma (with_jacobian only)
+  Eigen::Matrix<T, 3, 2> dt_gamma;  ///< dt / dgamma (with_jacobian only)
+};
+
+/// The one walk along the chain, base to tip: calls visit(k, point) for
+/// ball k = 1..n. The field model, the tip and the calibration all use it.
+template <typename T, typename Visit>
+void walk_chain(const Vector2<T>& gamma, int num_balls, double ball_diameter_m, const Matrix3<T>& world_R_base,
+                bool with_jacobian, Visit&& visit) {
+  ChainPoint<T> point;
+  point.c.setZero();
+  point.dc_gamma.setZero();
+  Eigen::Matrix<T, 3, 2> J_u_gamma;
+  const T d = T(ball_diameter_m);
+  BendSequence<T> bends(gamma.squaredNorm(), num_balls);
+  for (int k = 1; k <= num_balls; ++k) {
+    const double a = static_cast<double>(k) / num_balls;
+    point.t = world_R_base * tangent_in_base(gamma, a, bends.next(), with_jacobian ? &J_u_gamma : nullptr);
+    point.c += d * point.t;
+    if (with_jacobian) {
+      point.dt_gamma = world_R_base * J_u_gamma;
+      point.dc_gamma += d * point.dt_gamma;
+    }
+    visit(k, static_cast<const ChainPoint<T>&>(point));
+  }
+}
+
 /// Unit tangent u(a) for one arc fraction a (computes its own bend terms).
 template <typename T>
 Vector3<T> tangent_in_base(const Vector2<T>& gamma, double a, Eigen::Matrix<T, 3, 2>* J_u_gamma = nullptr) {

@@ -64,20 +64,9 @@ class FieldModel {
         const BallState<T>& ball = balls[k];
         const Vector3<T> r = p_s - ball.p;
         const DipoleTerms<T> terms = dipole_terms(r, ball.m);
-        const T three_rm_r5 = T(3.0) * terms.r_dot_m * terms.inv_r5;
-        B += three_rm_r5 * r - terms.inv_r3 * ball.m;
-        if (with_jacobian) {
-          // dB = J_B_r V + J_B_m W with V = -dp, W = dm (both columns at
-          // once; row-major, so each line is one 2-wide SIMD operation):
-          //   r [3 (m.V + r.W) / r^5 - 15 (r.m)(r.V) / r^7]
-          //   + V [3 (r.m) / r^5] + m [3 (r.V) / r^5] - W / r^3
-          const Eigen::Matrix<T, 1, 2> r_dot_V = r.transpose() * ball.minus_dp;
-          const Eigen::Matrix<T, 1, 2> along_r =
-              T(3.0) * terms.inv_r5 * (ball.m.transpose() * ball.minus_dp + r.transpose() * ball.dm) -
-              (T(5.0) * three_rm_r5 * terms.inv_r2) * r_dot_V;
-          dB.noalias() += r * along_r + (T(3.0) * terms.inv_r5 * ball.m) * r_dot_V;
-          dB += three_rm_r5 * ball.minus_dp - terms.inv_r3 * ball.dm;
-        }
+        B += dipole_field_unscaled(terms, r, ball.m);
+        // dB = J_B_r (-dp) + J_B_m dm, both gamma columns at once.
+        if (with_jacobian) add_dipole_jacobian_unscaled(terms, r, ball.m, ball.minus_dp, ball.dm, dB);
       }
       // World frame -> sensor frame, and the mu0/(4 pi) factor once.
       const Matrix3<T> sensor_R_world = T(kMu0Over4Pi) * world_R_sensor_[j].transpose().cast<T>();
@@ -105,17 +94,11 @@ class FieldModel {
   void ball_positions_m(const Eigen::Vector2d& gamma, Eigen::PlainObjectBase<Derived>& p,
                         Eigen::Matrix<double, 3, 2>* J_tip_gamma = nullptr) const {
     p.resize(3, num_balls_);
-    Eigen::Vector3d p_k = world_p_base_m_;
-    Eigen::Matrix<double, 3, 2> J_u;
-    if (J_tip_gamma != nullptr) J_tip_gamma->setZero();
-    BendSequence<double> bends(gamma.squaredNorm(), num_balls_);
-    for (int k = 1; k <= num_balls_; ++k) {
-      const Eigen::Vector3d u = tangent_in_base(gamma, static_cast<double>(k) / num_balls_, bends.next(),
-                                                J_tip_gamma ? &J_u : nullptr);
-      p_k += ball_diameter_m_ * (world_R_base_ * u);
-      p.col(k - 1) = p_k;
-      if (J_tip_gamma != nullptr) *J_tip_gamma += ball_diameter_m_ * (world_R_base_ * J_u);
-    }
+    walk_chain<double>(gamma, num_balls_, ball_diameter_m_, world_R_base_, J_tip_gamma != nullptr,
+                       [&](int k, const ChainPoint<double>& point) {
+                         p.col(k - 1) = world_p_base_m_ + point.c;
+                         if (J_tip_gamma != nullptr && k == num_balls_) *J_tip_gamma = point.dc_gamma;
+                       });
   }
   Eigen::Matrix3Xd ball_positions_m(const Eigen::Vector2d& gamma) const {
     Eigen::Matrix3Xd p;
@@ -144,27 +127,18 @@ class FieldModel {
 
   template <typename T>
   void ball_states(const Vector2<T>& gamma, bool with_jacobian, BallState<T>* balls) const {
-    const Matrix3<T> R_B = world_R_base_.cast<T>();
-    const T d = T(ball_diameter_m_);
-    Vector3<T> p_k = world_p_base_m_.cast<T>();
-    Eigen::Matrix<T, 3, 2> dp_k = Eigen::Matrix<T, 3, 2>::Zero();
-    Eigen::Matrix<T, 3, 2> J_u_gamma;
-    BendSequence<T> bends(gamma.squaredNorm(), num_balls_);
-    for (int k = 1; k <= num_balls_; ++k) {
-      const double a = static_cast<double>(k) / num_balls_;
-      const T mu = T(moment_Am2_[k - 1]);
-      const Vector3<T> t_k = R_B * tangent_in_base(gamma, a, bends.next(), with_jacobian ? &J_u_gamma : nullptr);
-      p_k += d * t_k;
-      BallState<T>& ball = balls[k - 1];
-      ball.p = p_k;
-      ball.m = mu * t_k;
-      if (with_jacobian) {
-        const Eigen::Matrix<T, 3, 2> dt_k = R_B * J_u_gamma;
-        dp_k += d * dt_k;
-        ball.minus_dp = -dp_k;
-        ball.dm = mu * dt_k;
-      }
-    }
+    const Vector3<T> p_base = world_p_base_m_.cast<T>();
+    walk_chain<T>(gamma, num_balls_, ball_diameter_m_, world_R_base_.cast<T>(), with_jacobian,
+                  [&](int k, const ChainPoint<T>& point) {
+                    const T mu = T(moment_Am2_[k - 1]);
+                    BallState<T>& ball = balls[k - 1];
+                    ball.p = p_base + point.c;
+                    ball.m = mu * point.t;
+                    if (with_jacobian) {
+                      ball.minus_dp = -point.dc_gamma;
+                      ball.dm = mu * point.dt_gamma;
+                    }
+                  });
   }
 
   int num_balls_;

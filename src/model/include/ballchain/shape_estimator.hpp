@@ -107,9 +107,6 @@ struct ShapeEstimate {
   /// A second, distinct minimum has near-equal cost (cold start only).
   bool ambiguous = false;
   Eigen::Vector2d runner_up_gamma = Eigen::Vector2d::Zero();
-  /// The runner-up's cost under the base gain (uniform 1/uT): the metric
-  /// on which the cold start ranks its minima.
-  double runner_up_cost = 0.0;
 };
 
 template <int kNumChannels = Eigen::Dynamic>
@@ -127,11 +124,8 @@ class ShapeEstimator {
   [[nodiscard]] ShapeEstimate track(const Channels& q_meas_T);
   /// Cold start with no prior; also resets the track to its result.
   [[nodiscard]] ShapeEstimate estimate(const Channels& q_meas_T);
-  /// Forget the track: the next track() cold-starts.
-  void reset() { has_track_ = false; }
 
   const FieldModel& model() const { return model_; }
-  const EstimatorOptions& options() const { return options_; }
   int num_channels() const { return num_channels_; }
   /// Grid points scored by the cold start.
   int grid_size() const { return static_cast<int>(grid_q_T_.cols()); }
@@ -582,7 +576,6 @@ ShapeEstimate ShapeEstimator<N>::cold_start(ShapeEstimate out) {
   finish(minima[order[0]], out);
   if (num_minima > 1) {
     out.runner_up_gamma = minima[order[1]].gamma;
-    out.runner_up_cost = rank_cost[order[1]];
     // Near-equal: within the ratio of the larger cost, floored at the cost
     // that noise of the current level would give (base-gain units, uT^2).
     const double sigma_units = out.noise_T / kDefaultGainScale_T;
@@ -591,7 +584,6 @@ ShapeEstimate ShapeEstimator<N>::cold_start(ShapeEstimate out) {
     out.ambiguous = second - best <= options_.ambiguity_cost_ratio * std::max({second, noise_cost, 1e-12});
   } else {
     out.runner_up_gamma = out.gamma;
-    out.runner_up_cost = rank_cost[order[0]];
     out.ambiguous = false;
   }
   return out;

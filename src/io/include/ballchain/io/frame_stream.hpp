@@ -58,8 +58,8 @@ struct StreamStats {
   std::uint64_t frames_ok = 0;          ///< DATA frames with a good CRC
   std::uint64_t info_frames = 0;
   std::uint64_t error_frames = 0;
-  std::uint64_t other_frames = 0;       ///< good CRC, unknown type (skipped)
-  std::uint64_t frames_malformed = 0;   ///< good CRC, payload too short for its content
+  // Good frames of an unknown type or a payload that does not parse are not
+  // counted here: push() reports each (kOther, kMalformed).
   std::uint64_t frames_bad_crc = 0;
   std::uint64_t frames_too_long = 0;
   std::uint64_t frames_bad_version = 0;

@@ -52,8 +52,6 @@ class SerialPort {
   void open(const std::string& path, int baud);
   void close();
   bool is_open() const { return fd_ >= 0; }
-  const std::string& path() const { return path_; }
-  int fd() const { return fd_; }
 
   /// Waits up to timeout_ms for bytes, then reads what is there (<= capacity).
   [[nodiscard]] IoResult read(std::uint8_t* buffer, std::size_t capacity, int timeout_ms);
@@ -62,7 +60,6 @@ class SerialPort {
 
  private:
   int fd_ = -1;
-  std::string path_;
 };
 
 }  // namespace ballchain::io

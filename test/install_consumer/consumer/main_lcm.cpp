@@ -1,0 +1,22 @@
+// An outside project against ballchain::lcm: an estimate as a shape_t
+// message, encoded and decoded with the installed generated header.
+#include <ballchain/lcm/convert.hpp>
+#include <ballchain/shape_t.hpp>
+
+#include <iostream>
+#include <vector>
+
+int main() {
+  ballchain::ShapeEstimate e;
+  e.status = ballchain::EstimateStatus::kConverged;
+  e.ball_m.resize(3, 2);
+  e.ball_m.setOnes();
+  const ballchain::shape_t msg = ballchain::lcm::to_message(e, 42, 7, 3);
+  std::vector<char> buffer(static_cast<std::size_t>(msg.getEncodedSize()));
+  if (msg.encode(buffer.data(), 0, static_cast<int>(buffer.size())) < 0) return 1;
+  ballchain::shape_t back;
+  if (back.decode(buffer.data(), 0, static_cast<int>(buffer.size())) < 0) return 1;
+  const bool ok = back.utime == 42 && back.seq == 7 && back.num_balls == 2 && ballchain::lcm::usable(back);
+  std::cout << "shape_t round trip " << (ok ? "ok" : "FAILED") << "\n";
+  return ok ? 0 : 1;
+}
