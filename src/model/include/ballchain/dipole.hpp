@@ -13,6 +13,7 @@
 #include <cmath>
 
 #include "ballchain/constants.hpp"
+#include "ballchain/optional_jacobian.hpp"
 
 namespace ballchain {
 
@@ -70,23 +71,24 @@ inline void add_dipole_jacobian_unscaled(const DipoleTerms<T>& t, const Vector3<
   dB += three_rm_r5 * V - t.inv_r3 * W;
 }
 
-/// Dipole field B(r, m) in tesla. Optional outputs:
+/// Dipole field B(r, m) in tesla. Optional outputs (OptionalJacobian):
 ///   J_B_r (3x3) = dB/dr,  J_B_m (3x3) = dB/dm.
 template <typename T>
 Vector3<T> dipole_field_T(const Vector3<T>& r_m, const Vector3<T>& moment_Am2,
-                          Matrix3<T>* J_B_r = nullptr, Matrix3<T>* J_B_m = nullptr) {
+                          OptionalJacobian<3, 3, typename detail::NonDeduced<T>::type> J_B_r = {},
+                          OptionalJacobian<3, 3, typename detail::NonDeduced<T>::type> J_B_m = {}) {
   const DipoleTerms<T> t = dipole_terms(r_m, moment_Am2);
   const T c = T(kMu0Over4Pi);
   const Matrix3<T> I = Matrix3<T>::Identity(), O = Matrix3<T>::Zero();
-  if (J_B_r != nullptr) {
+  if (J_B_r) {
     Matrix3<T> J = O;
     add_dipole_jacobian_unscaled(t, r_m, moment_Am2, I, O, J);
-    *J_B_r = c * J;
+    J_B_r.prepare(3, 3) = c * J;
   }
-  if (J_B_m != nullptr) {
+  if (J_B_m) {
     Matrix3<T> J = O;
     add_dipole_jacobian_unscaled(t, r_m, moment_Am2, O, I, J);
-    *J_B_m = c * J;
+    J_B_m.prepare(3, 3) = c * J;
   }
   return c * dipole_field_unscaled(t, r_m, moment_Am2);
 }
