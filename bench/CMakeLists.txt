@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # Google Benchmark programs. Run Release, pinned to one core:
 #   taskset -c 0 build/release/bench/bench_field_model
 function(ballchain_benchmark name)

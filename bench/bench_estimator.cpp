@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ShapeEstimator timings for the paper's Config I (10 balls, 4 sensors):
 // track() along a 1 kHz trajectory with 1 uT noise (median and p99 of the
 // per-frame time as counters), the cold start, Algorithm 1 with N = 2, and

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // q(gamma) and q plus J_q_gamma for the paper's Config I (10 balls, 4
 // sensors), fixed-size outputs as the estimator uses them.
 

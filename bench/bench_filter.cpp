@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ShapeFilter timings for the paper's Config I (10 balls, 4 sensors): one
 // update() along a hand-like trajectory at the firmware's ~490 frames/s with
 // the MLX90393 datasheet noise for its setting (3.04 / 4.63 uT), timed per

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain_pkg_config(<component> [REQUIRES pc...] [LIBS flags...]): writes
 # and installs ballchain-<component>.pc, for builds without CMake:
 #   cc app.cpp $(pkg-config --cflags --libs ballchain-model)

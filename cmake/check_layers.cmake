@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # The layering rule, checked (ctest `layering`): a layer's sources and
 # headers include ballchain headers of its own layer and of the layers below
 # it only. Run: cmake -DSOURCE_DIR=<repo> -P cmake/check_layers.cmake

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # The Arduino firmware, built by arduino-mk (firmware/ballchain_board/Makefile)
 # into this build tree. Target ballchain_firmware; the ELF's path is
 # BALLCHAIN_FIRMWARE_ELF (used by sim/ and the simavr tests). Skipped with a

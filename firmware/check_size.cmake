@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # cmake -DAVR_SIZE=avr-size -DELF=x.elf -DFLASH_MAX=N -DRAM_MAX=N -P check_size.cmake
 # Fails when the firmware's flash (.text + .data) or static RAM (.data + .bss
 # + .noinit) exceed the budgets.

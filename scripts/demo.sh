@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: BSD-3-Clause
 # Command 1 of the README: the live demo. Installs what is missing
 # (scripts/deps.sh), builds (cmake --preset release), starts a simulated
 # sensor board (ballchain_sim, on a pty) and ballchain_server, and shows the
@@ -30,7 +31,7 @@ while [ $# -gt 0 ]; do
     --baud) baud="$2"; shift 2 ;;
     --duration-s) duration_s="$2"; shift 2 ;;
     --host-network) host_network=1; shift ;;
-    -h|--help) awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; exit 0 ;;
+    -h|--help) awk 'NR == 1 || /SPDX-License-Identifier/ { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; exit 0 ;;
     *) echo "demo.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done

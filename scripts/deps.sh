@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: BSD-3-Clause
 # Installs the Debian packages ballchain needs, if any are missing.
 # As root it runs apt-get; otherwise it names what is missing and stops.
 # Usage: scripts/deps.sh            (build + tests + demo)
@@ -9,7 +10,7 @@ set -euo pipefail
 
 case "${1:-}" in
   "") ;;
-  -h|--help) awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; exit 0 ;;
+  -h|--help) awk 'NR == 1 || /SPDX-License-Identifier/ { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; exit 0 ;;
   *) echo "deps.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
 esac
 

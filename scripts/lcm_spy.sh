@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: BSD-3-Clause
 # lcm-spy with ballchain's message types, so BALLCHAIN_RAW, _SHAPE, _STATUS
 # and _TRUTH show decoded fields. Builds the jar of Java types if needed
 # (needs javac; cmake target ballchain_lcmtypes_jar).

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: BSD-3-Clause
 """Generate independent reference vectors for the point-dipole field.
 
 The field of a uniformly magnetised sphere is computed with magpylib

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: BSD-3-Clause
 """Figures of the paper's analyses from ballchain_analyze's JSON output.
 
 Runs ballchain_analyze (observability, sensitivity, experiment) on the

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: BSD-3-Clause
 """Prints the shape estimates of ballchain_server (channel BALLCHAIN_SHAPE).
 
 A short example of an LCM subscriber in Python, with the types lcm-gen

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 """Run a script with Python packages from PyPI, without touching the system.
 
 `ensure(venv_dir, modules, requirements)` returns when every module imports;

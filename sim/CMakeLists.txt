@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # Simulated board: simulated MLX90393 (no dependencies), the simavr harness
 # running the real firmware ELF, and the user tool ballchain_simavr_board.
 add_library(ballchain_sim_mlx STATIC mlx90393_model.cpp)

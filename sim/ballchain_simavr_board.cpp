@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_simavr_board: the real firmware ELF in simavr with four simulated
 // MLX90393s fed by ballchain's forward model; its UART is exposed on a pty,
 // so ballchain_server can read a faithful simulated board.
@@ -43,7 +44,9 @@ void on_signal(int) { g_stop = true; }
 constexpr size_t kMaxBuffered = 4096;  // like a USB-serial adapter: stale data stays short
 }  // namespace
 
-int main(int argc, char** argv) {
+namespace {
+
+int run(int argc, char** argv) {
   CLI::App app{"Runs the ballchain firmware in simavr with simulated MLX90393s; UART on a pty"};
   std::string setup_path, elf = BALLCHAIN_FIRMWARE_ELF_DEFAULT, trajectory = "static";
   double phi_deg = 0, psi_deg = 0, noise_uT = 0, sweep_period_s = 10, duration_s = 0;
@@ -154,4 +157,11 @@ int main(int argc, char** argv) {
   close(slave);
   close(master);
   return 0;
+}
+
+}  // namespace
+
+// Any exception that escapes is one line and exit 2 (app_support.hpp).
+int main(int argc, char** argv) {
+  return ballchain::app::run_guarded("ballchain_simavr_board", [&] { return run(argc, argv); });
 }

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // ChainFieldSource: the field each simulated sensor sees, from ballchain's
 // forward model (FieldModel) along a trajectory, plus a constant background

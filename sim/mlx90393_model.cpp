@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Simulated MLX90393: see mlx90393_model.hpp.
 #include "mlx90393_model.hpp"
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Mlx90393Model: a simulated Melexis MLX90393 as an I2C slave, driven by bus
 // events (start, byte written, byte read, stop) with the emulated time at

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // SimavrBoard: see simavr_board.hpp. The TWI master (ATmega328P datasheet,
 // chapter "2-wire Serial Interface", master transmitter and receiver modes)
 // is emulated here with the bus time of the programmed SCL frequency;

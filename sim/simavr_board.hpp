@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // SimavrBoard: the real firmware ELF running in simavr (ATmega328P, 16 MHz)
 // with simulated MLX90393s on its TWI bus and its UART as a byte callback.

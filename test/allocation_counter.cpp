@@ -1,9 +1,11 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // See allocation_counter.hpp.
 #include "allocation_counter.hpp"
 
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <atomic>
 #include <cstddef>
 #include <cstdlib>
@@ -170,29 +172,31 @@ T launder_opaque(T value) {
 }
 
 TEST(AllocationCounter, SeesEveryForm) {
-  const auto expect_one_or_more = [](const char* what, long n) { EXPECT_GE(n, 1) << what << " not counted"; };
-  expect_one_or_more("new", allocations_in([] { delete launder_opaque(new int(3)); }));
-  expect_one_or_more("new[]", allocations_in([] { delete[] launder_opaque(new int[3]); }));
-  expect_one_or_more("nothrow new", allocations_in([] { delete launder_opaque(new (std::nothrow) int(3)); }));
-  expect_one_or_more("aligned new", allocations_in([] { delete launder_opaque(new OverAligned()); }));
-  expect_one_or_more("aligned new[]", allocations_in([] { delete[] launder_opaque(new OverAligned[2]); }));
-  expect_one_or_more("std::vector", allocations_in([] {
-                       std::vector<int> v(launder_opaque(3));
-                       EXPECT_EQ(launder_opaque(v.data())[1], 0);
-                     }));
-  expect_one_or_more("std::string", allocations_in([] {
-                       std::string s(launder_opaque(std::size_t{100}), 'x');
-                       EXPECT_EQ(launder_opaque(s.data())[99], 'x');
-                     }));
-  expect_one_or_more("Eigen::VectorXd", allocations_in([] {
-                       Eigen::VectorXd v = Eigen::VectorXd::Ones(launder_opaque(100));
-                       EXPECT_EQ(launder_opaque(v.data())[3], 1.0);
-                     }));
-  expect_one_or_more("malloc", allocations_in([] { std::free(launder_opaque(std::malloc(launder_opaque(16)))); }));
-  expect_one_or_more("calloc", allocations_in([] { std::free(launder_opaque(std::calloc(2, launder_opaque(8)))); }));
-  expect_one_or_more("aligned_alloc", allocations_in([] { std::free(launder_opaque(std::aligned_alloc(64, 64))); }));
+  static volatile int sink = 0;
+  const auto expect_counted = [](const char* what, long n) { EXPECT_GE(n, 1) << what << " not counted"; };
+  expect_counted("new", allocations_in([] { delete launder_opaque(new int(3)); }));
+  expect_counted("new[]", allocations_in([] { delete[] launder_opaque(new int[3]); }));
+  expect_counted("nothrow new", allocations_in([] { delete launder_opaque(new (std::nothrow) int(3)); }));
+  expect_counted("aligned new", allocations_in([] { delete launder_opaque(new OverAligned()); }));
+  expect_counted("aligned new[]", allocations_in([] { delete[] launder_opaque(new OverAligned[2]); }));
+  expect_counted("std::vector", allocations_in([] {
+                   std::vector<int> v(launder_opaque(3));
+                   sink = launder_opaque(v.data())[1];
+                 }));
+  expect_counted("std::string", allocations_in([] {
+                   std::string s(launder_opaque(std::size_t{100}), 'x');
+                   sink = launder_opaque(s.data())[99];
+                 }));
+  expect_counted("Eigen::VectorXd", allocations_in([] {
+                   Eigen::VectorXd v = Eigen::VectorXd::Ones(launder_opaque(100));
+                   sink = static_cast<int>(launder_opaque(v.data())[3]);
+                 }));
+  expect_counted("malloc", allocations_in([] { std::free(launder_opaque(std::malloc(launder_opaque(16)))); }));
+  expect_counted("calloc", allocations_in([] { std::free(launder_opaque(std::calloc(2, launder_opaque(8)))); }));
+  expect_counted("aligned_alloc", allocations_in([] { std::free(launder_opaque(std::aligned_alloc(64, 64))); }));
   // Nothing allocated: nothing counted.
-  EXPECT_EQ(allocations_in([] { EXPECT_EQ(launder_opaque(1) + 1, 2); }), 0);
+  EXPECT_EQ(allocations_in([] { sink = launder_opaque(1) + 1; }), 0);
+  EXPECT_EQ(sink, 2);
 }
 
 }  // namespace

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Counts heap allocations in a scope, in any build (the real-time contracts
 // of ShapeEstimator::track()/estimate() and ShapeFilter::update()). Eigen's
 // malloc guard (Eigen::internal::set_is_malloc_allowed) is an assertion that

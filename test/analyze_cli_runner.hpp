@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Runs ballchain_analyze as a real process for the CLI contract tests
 // (docs/design.md section 7): exit code, stdout and stderr, with temporary files

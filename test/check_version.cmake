@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # One program's --version (apps/common): alone on the command line (no
 # --setup, no subcommand) it prints "NAME VERSION" and exits 0.
 # Run: cmake -DPROGRAM=<exe> -DEXPECTED="<name> <version>" -P test/check_version.cmake

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_analyze's command-line contract (docs/design.md section 7), run as a
 // real process: JSON shape and values, exit codes, one-line errors.
 

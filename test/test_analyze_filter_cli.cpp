@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `ballchain_analyze estimate --filter / --smooth` as a real process: the rows
 // of a field CSV as consecutive frames (t_s column or --rate-hz), a slow
 // sweep in Config I at the datasheet noise. Expectations from the simulated

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Chain kinematics against geometry: the straight chain, the discrete half
 // circle at psi = 180 deg, unit tangents, continuity through gamma = 0.
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Dipole field against magpylib (independent implementation; vectors made by
 // scripts/make_dipole_vectors.py), against the textbook closed forms on the
 // axis and in the equatorial plane, and its Jacobians against ceres::Jet.

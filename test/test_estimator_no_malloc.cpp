@@ -1,13 +1,21 @@
-// The real-time contract: track() and estimate() allocate nothing, proven
-// with Eigen's malloc guard (EIGEN_RUNTIME_NO_MALLOC, set before Eigen).
-#define EIGEN_RUNTIME_NO_MALLOC
+// SPDX-License-Identifier: BSD-3-Clause
+// The real-time contract: track() and estimate() allocate nothing, in any
+// build. Counted with allocation_counter.hpp (replaced operator new/delete
+// and malloc; sanitizer hooks under ASan), which, unlike Eigen's malloc
+// guard, is not compiled out by NDEBUG and sees std:: containers too.
 #include <gtest/gtest.h>
 
+#include <limits>
+#include <vector>
+
+#include "allocation_counter.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/shape_estimator.hpp"
 
 namespace ballchain {
 namespace {
+
+using ballchain::testing::AllocationCounter;
 
 template <int N>
 void run_without_heap(const ballchain::Setup& setup) {
@@ -25,40 +33,55 @@ void run_without_heap(const ballchain::Setup& setup) {
     samples.push_back(q);
   }
   samples[30][3] = std::numeric_limits<double>::quiet_NaN();
-  Eigen::internal::set_is_malloc_allowed(false);  // from the first call on
-  int converged = 0, recovered = 0, on_boundary = 0;
-  for (const auto& q : samples) {
-    const ShapeEstimate e = estimator.track(q);
-    converged += e.status == EstimateStatus::kConverged;
-    recovered += e.lost_track_recovered;
-    on_boundary += e.psi_rad > kPi - 1e-12;
+  int converged = 0, recovered = 0, on_boundary = 0, cold_starts = 0;
+  long track_allocations = 0, estimate_allocations = 0;
+  ShapeEstimate cold;
+  {
+    AllocationCounter counter;  // from the first call on (its cold start too)
+    for (const auto& q : samples) {
+      const ShapeEstimate e = estimator.track(q);
+      converged += e.status == EstimateStatus::kConverged;
+      recovered += e.lost_track_recovered;
+      cold_starts += e.cold_start;
+      on_boundary += e.psi_rad > kPi - 1e-12;
+    }
+    track_allocations = counter.count();
   }
-  const ShapeEstimate cold = estimator.estimate(samples[45]);
-  Eigen::internal::set_is_malloc_allowed(true);
+  {
+    AllocationCounter counter;
+    cold = estimator.estimate(samples[45]);
+    estimate_allocations = counter.count();
+  }
+  EXPECT_EQ(track_allocations, 0) << "track() allocated";
+  EXPECT_EQ(estimate_allocations, 0) << "estimate() allocated";
   EXPECT_EQ(converged, 50);
-  // Without a gain table the jump is detected as a lost track, so the
-  // cold-start fallback inside track() ran under the guard too.
+  // The first track() ran the cold start inside track(), under the counter.
+  EXPECT_GE(cold_starts, 1);
+  // Without a gain table the jump is detected as a lost track: the cold-start
+  // fallback ran under the counter too.
   if (setup.region_gains.empty()) {
     EXPECT_GE(recovered, 1);
+    EXPECT_GE(cold_starts, 2);
   }
   EXPECT_GE(on_boundary, 4);
   EXPECT_EQ(cold.status, EstimateStatus::kConverged);
+  EXPECT_TRUE(cold.cold_start);
 }
 
-TEST(NoMalloc, FixedSizeTrackAndEstimate) { run_without_heap<12>(load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml")); }
+ballchain::Setup config_I() { return load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml"); }
 
-TEST(NoMalloc, WithAlgorithm1) {
-  ballchain::Setup setup = load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml");
+ballchain::Setup with_region_gains() {
+  ballchain::Setup setup = config_I();
   for (int k = 0; k <= 6; ++k) {
     setup.region_gains.push_back({gamma_from_phi_psi(0.0, k * kPi / 6), Eigen::VectorXd::Constant(12, 2e6)});
   }
-  run_without_heap<12>(setup);
-  run_without_heap<Eigen::Dynamic>(setup);
+  return setup;
 }
 
-TEST(NoMalloc, DynamicSizeTrackAndEstimate) {
-  run_without_heap<Eigen::Dynamic>(load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml"));
-}
+TEST(NoMalloc, FixedSizeTrackAndEstimate) { run_without_heap<12>(config_I()); }
+TEST(NoMalloc, FixedSizeWithAlgorithm1) { run_without_heap<12>(with_region_gains()); }
+TEST(NoMalloc, DynamicSizeTrackAndEstimate) { run_without_heap<Eigen::Dynamic>(config_I()); }
+TEST(NoMalloc, DynamicSizeWithAlgorithm1) { run_without_heap<Eigen::Dynamic>(with_region_gains()); }
 
 }  // namespace
 }  // namespace ballchain

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // EstimatorOptions::IsValid: the one rule behind the setup loader and the
 // estimator's constructor (they used to check different ranges).
 

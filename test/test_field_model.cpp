@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Measurement model q(gamma) and its analytic Jacobian: against ceres::Jet
 // autodiff (1e-9 relative) and central differences (1e-6), at random gammas,
 // at |gamma| < 1e-8, near pi, and with rotated sensors; q against a plain sum

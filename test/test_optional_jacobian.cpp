@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // OptionalJacobian: the model's Jacobian output parameter is optional and
 // size-checked, whatever the target's storage.
 

@@ -1,14 +1,25 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain::Setup files: the paper's setups load with docs/design.md's numbers; every
 // malformed or incomplete file fails with one line naming file and field.
 
+#include "ballchain/atomic_file.hpp"
 #include "ballchain/dipole.hpp"
 #include "ballchain/setup.hpp"
 
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <regex>
+#include <string>
+#include <vector>
 
 namespace ballchain {
 namespace {
@@ -291,11 +302,200 @@ TEST(SetupSettings, WrittenFileKeepsEverySensorsSettings) {
   EXPECT_EQ(setup_to_yaml(r), setup_to_yaml(s));
 }
 
-TEST(SetupFile, FailedWriteLeavesNoFile) {
+// A fresh, empty folder of this test's own (ctest runs tests in parallel).
+std::filesystem::path fresh_folder() {
+  const std::filesystem::path dir = std::filesystem::path(::testing::TempDir()) /
+                                    (std::string("setup_") + ::testing::UnitTest::GetInstance()->current_test_info()->name());
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  return dir;
+}
+
+std::vector<std::string> names_in(const std::filesystem::path& dir) {
+  std::vector<std::string> names;
+  for (const auto& entry : std::filesystem::directory_iterator(dir)) names.push_back(entry.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+std::string contents_of(const std::filesystem::path& path) {
+  std::ifstream f(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+}
+
+TEST(SetupFile, FailedRenameLeavesNoPartialFile) {
+  // The target is a folder (which root cannot overwrite either): refused
+  // before anything is written. Nothing of the write may be left behind.
   const ballchain::Setup s = load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml");
-  EXPECT_THROW(save_setup(s, "/nonexistent-dir/out.yaml"), SetupError);
-  std::ifstream f("/nonexistent-dir/out.yaml");
-  EXPECT_FALSE(f.good());
+  const std::filesystem::path dir = fresh_folder();
+  const std::filesystem::path target = dir / "out.yaml";
+  std::filesystem::create_directory(target);
+  std::ofstream(target / "keep.txt") << "kept";
+  EXPECT_THROW(save_setup(s, target.string()), SetupError);
+  EXPECT_EQ(names_in(dir), std::vector<std::string>{"out.yaml"}) << "a partial file was left";
+  EXPECT_TRUE(std::filesystem::is_directory(target));
+  EXPECT_EQ(names_in(target), std::vector<std::string>{"keep.txt"});
+  EXPECT_EQ(contents_of(target / "keep.txt"), "kept");
+  std::filesystem::remove_all(dir);
+}
+
+TEST(SetupFile, FailedWriteLeavesTheOriginalUntouched) {
+  // An existing setup file, and a write that cannot create its temporary
+  // file (PATH.tmp, atomic_file.hpp, is taken by a folder): the original
+  // keeps every byte.
+  const ballchain::Setup s = load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml");
+  const std::filesystem::path dir = fresh_folder();
+  const std::filesystem::path target = dir / "setup.yaml";
+  const std::string original = "# the original, not a setup: only its bytes matter\nname: kept\n";
+  std::ofstream(target, std::ios::binary) << original;
+  std::filesystem::create_directory(dir / "setup.yaml.tmp");
+  EXPECT_THROW(save_setup(s, target.string()), SetupError);
+  EXPECT_EQ(contents_of(target), original);
+  EXPECT_EQ(names_in(dir), (std::vector<std::string>{"setup.yaml", "setup.yaml.tmp"}));
+  EXPECT_TRUE(std::filesystem::is_empty(dir / "setup.yaml.tmp"));
+  // Once the way is clear the same call replaces it.
+  std::filesystem::remove(dir / "setup.yaml.tmp");
+  save_setup(s, target.string());
+  EXPECT_EQ(setup_to_yaml(load_setup(target.string())), setup_to_yaml(s));
+  EXPECT_EQ(names_in(dir), std::vector<std::string>{"setup.yaml"});
+  std::filesystem::remove_all(dir);
+}
+
+
+// --- Hostile input: no abort, no unbounded allocation or read ------------
+
+TEST(SetupFile, CountsAreCheckedBeforeAnythingIsAllocated) {
+  // 2147483647 balls: the moments were allocated (bad_alloc) before the
+  // limit was checked.
+  const std::string chain = "chain: {num_balls: 10, ball_diameter_m: 0.00635, remanence_T: 1.32}";
+  expect_error(replace(kValid, chain, "chain: {num_balls: 2147483647, ball_diameter_m: 0.00635, remanence_T: 1.32}"),
+               "chain.num_balls", "at most 128 balls are supported, got 2147483647");
+  expect_error(replace(kValid, chain, "chain: {num_balls: 2147483647, ball_diameter_m: 0.00635, moment_Am2: 0.1}"),
+               "chain.num_balls", "at most 128 balls");
+  // More sensors than there are 7-bit addresses.
+  std::string many = "sensors:\n";
+  for (int j = 0; j < 129; ++j) {
+    many += "  - {name: s" + std::to_string(j) + ", i2c_address: " + std::to_string(j) +
+            ", position_m: [0.0405, 0, 0], rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}\n";
+  }
+  expect_error(kValid.substr(0, kValid.find("sensors:")) + many, "sensors", "at most 128 sensors .*got 129");
+}
+
+TEST(SetupFile, AKeyThatIsNotAPlainNameIsOneLineNotAnException) {
+  // `? [a, b]: 3` (a list as a key) threw YAML::TypedBadConversion out of
+  // parse_setup: ballchain_server and ballchain_sim aborted.
+  expect_error("? [a, b]\n: 3\n" + kValid, "(top level)", "a key that is not a plain name \\(line 1\\)");
+  expect_error(replace(kValid, "{num_balls: 10,", "{? {x: 1} : 2, num_balls: 10,"), "chain",
+               "a key that is not a plain name");
+  expect_error(replace(kValid, "{name: s0,", "{? [n] : s0, name: s0,"), "sensors[0]", "not a plain name");
+}
+
+TEST(SetupFile, OnlyARegularFileOfBoundedSizeIsRead) {
+  // /dev/zero was read without bound (then bad_alloc).
+  auto expect_load_error = [](const std::string& path, const std::string& message) {
+    try {
+      load_setup(path);
+      ADD_FAILURE() << "no error for " << path;
+    } catch (const SetupError& e) {
+      EXPECT_EQ(std::string(e.what()), path + ": " + message);
+    }
+  };
+  expect_load_error("/dev/zero", "not a regular file (a character device)");
+  const std::filesystem::path dir = fresh_folder();
+  expect_load_error(dir.string(), "not a regular file (a folder)");
+  const std::string fifo = (dir / "fifo.yaml").string();
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  expect_load_error(fifo, "not a regular file (a pipe)");  // and the open did not wait for a writer
+  const std::string big = (dir / "big.yaml").string();
+  {
+    std::ofstream f(big, std::ios::binary);
+    f << kValid << std::string(kMaxSetupFileBytes, '#') << "\n";
+  }
+  expect_load_error(big, "larger than 1048576 bytes, the limit for setup file");
+  // Just under the limit still loads.
+  {
+    std::ofstream f(big, std::ios::binary | std::ios::trunc);
+    f << kValid << "#" << std::string(kMaxSetupFileBytes - kValid.size() - 2, ' ') << "\n";
+  }
+  EXPECT_EQ(load_setup(big).num_sensors(), 2);
+  std::filesystem::remove_all(dir);
+}
+
+// --- Outputs replace only regular files ----------------------------------
+
+TEST(AtomicWrite, ADeviceIsWrittenStraightAndStaysADevice) {
+  // As root, /dev/null became a regular file (PATH.tmp renamed over it).
+  // Root gets a null device of its own in the test's folder, so that a
+  // broken build cannot destroy the system's; anyone else cannot replace
+  // /dev/null and writes to it.
+  const ballchain::Setup s = parse_setup(kValid, "src.yaml");
+  const std::filesystem::path dir = fresh_folder();
+  std::string device = (dir / "null").string();
+  if (::mknod(device.c_str(), S_IFCHR | 0666, ::makedev(1, 3)) != 0) device = "/dev/null";
+  save_setup(s, device);
+  struct stat st {};
+  ASSERT_EQ(::lstat(device.c_str(), &st), 0);
+  EXPECT_TRUE(S_ISCHR(st.st_mode)) << device << " is no longer a character device";
+  EXPECT_NE(::access((device + ".tmp").c_str(), F_OK), 0) << "a temporary file was left beside " << device;
+  // /dev/stdout into a pipe: a magic link to "pipe:[N]", which has no name
+  // to resolve; written straight.
+  int fds[2];
+  ASSERT_EQ(::pipe(fds), 0);
+  write_file_atomically("/proc/self/fd/" + std::to_string(fds[1]), "through the pipe");
+  ::close(fds[1]);
+  char buf[64] = {};
+  EXPECT_EQ(::read(fds[0], buf, sizeof buf - 1), 16);
+  EXPECT_STREQ(buf, "through the pipe");
+  ::close(fds[0]);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(AtomicWrite, ASymlinkIsKeptAndItsTargetWrittenAtomically) {
+  const ballchain::Setup s = parse_setup(kValid, "src.yaml");
+  const std::filesystem::path dir = fresh_folder();
+  std::filesystem::create_directory(dir / "real");
+  std::ofstream(dir / "real" / "setup.yaml") << "old\n";
+  std::filesystem::permissions(dir / "real" / "setup.yaml", std::filesystem::perms(0640));
+  std::filesystem::create_symlink("real/setup.yaml", dir / "link.yaml");  // relative, as `ln -s` makes them
+  std::filesystem::create_symlink(dir / "link.yaml", dir / "link2.yaml");   // and a chain of two
+  save_setup(s, (dir / "link2.yaml").string());
+  EXPECT_TRUE(std::filesystem::is_symlink(dir / "link.yaml"));
+  EXPECT_TRUE(std::filesystem::is_symlink(dir / "link2.yaml"));
+  EXPECT_EQ(std::filesystem::read_symlink(dir / "link.yaml"), "real/setup.yaml");
+  EXPECT_EQ(setup_to_yaml(load_setup((dir / "real" / "setup.yaml").string())), setup_to_yaml(s));
+  EXPECT_EQ(std::filesystem::status(dir / "real" / "setup.yaml").permissions(), std::filesystem::perms(0640))
+      << "the replaced file's permissions are kept";
+  EXPECT_EQ(names_in(dir), (std::vector<std::string>{"link.yaml", "link2.yaml", "real"}));
+  EXPECT_EQ(names_in(dir / "real"), std::vector<std::string>{"setup.yaml"});
+  // A dangling link: its target is created, the link kept.
+  std::filesystem::create_symlink("real/new.yaml", dir / "dangling.yaml");
+  save_setup(s, (dir / "dangling.yaml").string());
+  EXPECT_TRUE(std::filesystem::is_symlink(dir / "dangling.yaml"));
+  EXPECT_EQ(setup_to_yaml(load_setup((dir / "real" / "new.yaml").string())), setup_to_yaml(s));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(AtomicWrite, AFolderIsAOneLineErrorAndATakenTemporaryNameIsNotFollowed) {
+  const ballchain::Setup s = parse_setup(kValid, "src.yaml");
+  const std::filesystem::path dir = fresh_folder();
+  try {
+    save_setup(s, dir.string());
+    ADD_FAILURE() << "wrote over a folder";
+  } catch (const SetupError& e) {
+    EXPECT_EQ(std::string(e.what()), dir.string() + ": is a folder, not a file");
+  }
+  // PATH.tmp is a symlink to someone's file: the write must not go through it.
+  std::ofstream(dir / "victim") << "victim";
+  std::filesystem::create_symlink(dir / "victim", dir / "out.yaml.tmp");
+  EXPECT_THROW(save_setup(s, (dir / "out.yaml").string()), SetupError);
+  EXPECT_EQ(contents_of(dir / "victim"), "victim");
+  EXPECT_FALSE(std::filesystem::exists(dir / "out.yaml"));
+  // A regular PATH.tmp is the leftover of an interrupted write: replaced.
+  std::filesystem::remove(dir / "out.yaml.tmp");
+  std::ofstream(dir / "out.yaml.tmp") << "partial";
+  save_setup(s, (dir / "out.yaml").string());
+  EXPECT_EQ(names_in(dir), (std::vector<std::string>{"out.yaml", "victim"}));
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ShapeEstimator: cold start over the whole workspace of both paper setups,
 // tracking a 1 kHz trajectory, covariance against Monte Carlo, lost-track
 // recovery, Algorithm 1, the |gamma| <= pi bound, every bad-input case.
@@ -12,6 +13,7 @@
 #include <sstream>
 
 #include "ballchain/setup.hpp"
+#include "ballchain/simulated_rig.hpp"
 
 namespace ballchain {
 namespace {
@@ -51,7 +53,7 @@ TEST_P(ColdStart, RecoversTheTipOverTheWholeWorkspace) {
   std::vector<std::string> misses;
   for (int psi_deg = 0; psi_deg <= 180; psi_deg += 4) {
     for (int phi_deg = -180; phi_deg < 180; phi_deg += (psi_deg == 0 ? 360 : 4)) {
-      const Eigen::Vector2d gamma = gamma_from_phi_psi(phi_deg * kPi / 180, psi_deg * kPi / 180);
+      const Eigen::Vector2d gamma = gamma_from_phi_psi(phi_deg * kRadPerDeg, psi_deg * kRadPerDeg);
       const ShapeEstimate e = estimator.estimate(field(model, gamma));
       ++total;
       ambiguous += e.ambiguous;
@@ -163,7 +165,7 @@ TEST(Estimate, RespectsTheBendLimit) {
   // Data from a shape the model allows but the robot cannot (psi = 200 deg):
   // the estimate stays on the boundary.
   for (double phi : {0.0, 2.0, -2.5}) {
-    const ShapeEstimate beyond = estimator.estimate(field(model, gamma_from_phi_psi(phi, 200.0 * kPi / 180.0)));
+    const ShapeEstimate beyond = estimator.estimate(field(model, gamma_from_phi_psi(phi, 200.0 * kRadPerDeg)));
     EXPECT_LE(beyond.gamma.norm(), kPi * (1 + 1e-15));
     EXPECT_LE(estimator.track(field(model, gamma_from_phi_psi(phi, 3.4))).gamma.norm(), kPi * (1 + 1e-15));
   }
@@ -327,13 +329,14 @@ TEST(Algorithm1, ColdStartRanksMinimaUnderOneMetric) {
   const FieldModel& model = estimator.model();
   std::mt19937 rng(9);
   std::normal_distribution<double> noise(0.0, 1e-6);
-  int checked = 0;
   double worst_m = 0.0;
   for (int psi_deg = 10; psi_deg <= 170; psi_deg += 20) {
     for (int phi_deg = -170; phi_deg < 180; phi_deg += 20) {
-      const Eigen::Vector2d gamma = gamma_from_phi_psi(phi_deg * kPi / 180, psi_deg * kPi / 180);
+      const Eigen::Vector2d gamma = gamma_from_phi_psi(phi_deg * kRadPerDeg, psi_deg * kRadPerDeg);
       const Channels exact = field(model, gamma);
       const ShapeEstimate e = estimator.estimate(exact);
+      EXPECT_EQ(e.status, EstimateStatus::kConverged) << "phi " << phi_deg << " psi " << psi_deg;
+      EXPECT_TRUE(e.cold_start) << "phi " << phi_deg << " psi " << psi_deg;
       EXPECT_LT((e.tip_m - model.tip_m(gamma)).norm(), 1e-6) << "phi " << phi_deg << " psi " << psi_deg;
       EXPECT_FALSE(e.ambiguous) << "phi " << phi_deg << " psi " << psi_deg;
       // With 1 uT noise the reweighted estimate stays in the true basin:
@@ -341,15 +344,19 @@ TEST(Algorithm1, ColdStartRanksMinimaUnderOneMetric) {
       Channels q = exact;
       for (int c = 0; c < 12; ++c) q[c] += noise(rng);
       const ShapeEstimate noisy = estimator.estimate(q);
+      const ShapeEstimate plain = uniform.estimate(q);
       const double error_m = (noisy.tip_m - model.tip_m(gamma)).norm();
-      const double uniform_error_m = (uniform.estimate(q).tip_m - model.tip_m(gamma)).norm();
+      const double uniform_error_m = (plain.tip_m - model.tip_m(gamma)).norm();
+      EXPECT_EQ(noisy.status, EstimateStatus::kConverged) << "phi " << phi_deg << " psi " << psi_deg;
       EXPECT_LT(error_m, 4.0 * uniform_error_m + 1e-3) << "phi " << phi_deg << " psi " << psi_deg;
+      // The region gains were applied (Algorithm 1 ran): on noisy data a
+      // different weighting moves the minimum off the uniform-gain one.
+      EXPECT_GT((noisy.gamma - plain.gamma).norm(), 1e-9)
+          << "phi " << phi_deg << " psi " << psi_deg << ": the uneven region gains changed nothing";
       worst_m = std::max(worst_m, error_m);
-      ++checked;
     }
   }
   std::cout << "worst tip error with 1 uT noise and uneven region gains: " << worst_m << " m\n";
-  EXPECT_EQ(checked, 9 * 18);
 }
 
 TEST(Algorithm1, ReportsTheGainOfTheFinalSolve) {
@@ -389,6 +396,176 @@ TEST(Dynamic, DynamicSizeMatchesFixedSize) {
   EXPECT_LT((a.gamma - b.gamma).norm(), 1e-12);
   EXPECT_EQ(a.status, b.status);
   EXPECT_THROW(ShapeEstimator<9>{rig_model(setup)}, std::invalid_argument);
+}
+
+// ---------------------------------------------------------------------------
+// Honest under bad input (issue 15): wrong sizes, bad rigs, and statuses that
+// say when the data do not fit the noise model.
+
+TEST(Honest, AWrongSizeVectorIsAnError) {
+  ShapeEstimator<> estimator(rig_model(paper("paper_config_I.yaml")));
+  const Eigen::VectorXd short_q = Eigen::VectorXd::Constant(9, 1e-5), empty(0);
+  EXPECT_THROW((void)estimator.track(short_q), std::invalid_argument);
+  EXPECT_THROW((void)estimator.estimate(short_q), std::invalid_argument);
+  EXPECT_THROW((void)estimator.track(empty), std::invalid_argument);
+  EXPECT_THROW((void)estimator.estimate(empty), std::invalid_argument);
+}
+
+TEST(Honest, AnUnvalidatedRigIsRefused) {
+  const RigModel good = rig_model(paper("paper_config_I.yaml"));
+  auto refused = [&](auto change) {
+    RigModel rig = good;
+    change(rig);
+    EXPECT_THROW(FieldModel{rig}, std::invalid_argument);
+    EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+  };
+  refused([](RigModel& r) {  // 200 balls: beyond the stack buffers
+    r.chain.num_balls = 200;
+    r.chain.moment_Am2.assign(200, r.chain.moment_Am2[0]);
+  });
+  refused([](RigModel& r) {
+    r.chain.num_balls = 0;
+    r.chain.moment_Am2.clear();
+  });
+  refused([](RigModel& r) { r.chain.num_balls = -3; });
+  refused([](RigModel& r) { r.chain.moment_Am2.pop_back(); });
+  refused([](RigModel& r) { r.chain.ball_diameter_m = std::nan(""); });
+  refused([](RigModel& r) { r.chain.ball_diameter_m = -0.01; });
+  refused([](RigModel& r) { r.chain.moment_Am2[2] = std::numeric_limits<double>::infinity(); });
+  refused([](RigModel& r) { r.chain.moment_Am2[2] = 0.0; });
+  refused([](RigModel& r) { r.world_T_base.translation().x() = std::nan(""); });
+  refused([](RigModel& r) { r.sensors[1].world_p_sensor_m.y() = std::nan(""); });
+  RigModel rig = good;
+  rig.sensors[0].range_T = std::nan("");
+  EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+  rig = good;
+  rig.sensors[0].sigma_T.x() = 0.0;
+  EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+  rig = good;
+  rig.sensors.clear();
+  EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+}
+
+TEST(Honest, NoChainIsNoSignal) {
+  ballchain::Setup setup = paper("paper_config_I.yaml");
+  setup.sensors[2].offset_T = Eigen::Vector3d(20e-6, -30e-6, 40e-6);
+  Estimator estimator(rig_model(setup));
+  const Eigen::Vector2d gamma = gamma_from_phi_psi(0.7, 1.3);
+  Channels q = field(estimator.model(), gamma);
+  q.segment<3>(6) += setup.sensors[2].offset_T;
+  ASSERT_TRUE(estimator.track(q).usable());
+  // The chain taken away: the readings are the background alone (+ noise).
+  Channels absent = Channels::Zero();
+  absent.segment<3>(6) = setup.sensors[2].offset_T;
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 3e-6);
+  for (int k = 0; k < 20; ++k) {
+    Channels a = absent;
+    for (int c = 0; c < 12; ++c) a[c] += noise(rng);
+    const ShapeEstimate e = k % 2 ? estimator.track(a) : estimator.estimate(a);
+    EXPECT_EQ(e.status, EstimateStatus::kNoSignal) << to_string(e.status);
+    EXPECT_FALSE(e.usable());
+    EXPECT_FALSE(e.covariance_known);
+  }
+  // The track was kept: the chain's return continues it.
+  const ShapeEstimate back = estimator.track(q);
+  EXPECT_TRUE(back.usable());
+  EXPECT_FALSE(back.cold_start);
+  EXPECT_LT((back.tip_m - estimator.model().tip_m(gamma)).norm(), 1e-6);
+}
+
+TEST(Honest, FieldsNoShapeMakesAreAModelMismatch) {
+  for (const char* name : {"paper_config_I.yaml", "paper_config_II.yaml"}) {
+    Estimator estimator(rig_model(paper(name)));
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> angle(-kPi, kPi), bend(0.3, 2.8), random_field(-300e-6, 300e-6);
+    const int n = 30;
+    int random_flagged = 0, flipped_flagged = 0;
+    auto mismatch = [&](const Channels& bad) {
+      const ShapeEstimate e = estimator.estimate(bad);
+      const ShapeEstimate t = estimator.track(bad);
+      return e.status == EstimateStatus::kModelMismatch && t.status == EstimateStatus::kModelMismatch &&
+             e.residual_chi2 > e.residual_chi2_bound && !e.usable() && !t.usable();
+    };
+    for (int k = 0; k < n; ++k) {
+      const Channels q = field(estimator.model(), gamma_from_phi_psi(angle(rng), bend(rng)));
+      Channels r;
+      for (int c = 0; c < 12; ++c) r[c] = random_field(rng);
+      random_flagged += mismatch(r);
+      flipped_flagged += mismatch(-q);
+    }
+    std::cout << name << ": model_mismatch on " << random_flagged << " of " << n << " random fields, "
+              << flipped_flagged << " of " << n << " sign-flipped\n";
+    EXPECT_EQ(random_flagged, n) << name;
+    // A flipped field can be another shape's (a chain bent back on itself
+    // points its moments the other way): most, not all.
+    EXPECT_GE(flipped_flagged, n * 8 / 10) << name;
+    // x1000: every channel beyond range_T, dropped; not a shape either.
+    const Channels q = field(estimator.model(), gamma_from_phi_psi(0.4, 1.0));
+    EXPECT_FALSE(estimator.estimate(1000.0 * q).usable());
+  }
+}
+
+TEST(Honest, NothingObservableIsInfinitelyUncertain) {
+  RigModel rig = rig_model(paper("paper_config_I.yaml"));
+  rig.world_T_base.translation() = Eigen::Vector3d(1e300, 0.0, 0.0);
+  Estimator estimator(rig);
+  const ShapeEstimate e = estimator.estimate(Channels::Zero());
+  EXPECT_FALSE(e.usable()) << to_string(e.status);
+  EXPECT_FALSE(e.covariance_known);
+  EXPECT_EQ(e.status, EstimateStatus::kUnobservable) << to_string(e.status);
+  EXPECT_EQ(e.tip_cov_m2(0, 0), std::numeric_limits<double>::infinity());
+  EXPECT_EQ(e.chi, 0.0);
+}
+
+TEST(Honest, OverflowingCovarianceIsUnknownNotANumber) {
+  ballchain::Setup setup = paper("paper_config_I.yaml");
+  setup.estimator.noise_T = 1e300;
+  Estimator huge_noise(rig_model(setup));
+  const Channels q = field(huge_noise.model(), gamma_from_phi_psi(0.4, 1.0));
+  const ShapeEstimate e = huge_noise.estimate(q);
+  EXPECT_FALSE(e.covariance_known);
+  EXPECT_FALSE(e.usable());
+  EXPECT_FALSE(e.tip_cov_m2.hasNaN());
+  // A moment of 1e300 (chi was null on every frame): K J overflowed A, and
+  // the cost overflows too: chi stays a number, the estimate is not usable.
+  RigModel rig = rig_model(paper("paper_config_I.yaml"));
+  for (double& mu : rig.chain.moment_Am2) mu = 1e300;
+  ShapeEstimator<> strong(rig);
+  const ShapeEstimate s = strong.estimate(Eigen::VectorXd(q));
+  EXPECT_TRUE(std::isfinite(s.chi)) << s.chi;
+  EXPECT_FALSE(s.usable()) << to_string(s.status);
+  EXPECT_FALSE(s.tip_cov_m2.hasNaN());
+}
+
+// The false-alarm rate of the residual test on frames that fit the model:
+// simulated at the datasheet noise and quantisation (a perfect geometry),
+// shapes uniform over the disk, tracked and cold-started. Stated in
+// docs/estimator.md.
+TEST(Honest, FalseAlarmRateAtTheDatasheetNoiseIsBelowOnePercent) {
+  for (const char* name : {"paper_config_I.yaml", "paper_config_II.yaml"}) {
+    const ballchain::Setup setup = paper(name);
+    const SimulatedRig rig(setup, RigErrorModel().only("sensor_noise"));
+    ballchain::Setup tared = setup;
+    for (std::size_t j = 0; j < tared.sensors.size(); ++j) tared.sensors[j].offset_T = rig.background_T().segment<3>(3 * j);
+    Estimator estimator(rig_model(tared));
+    std::mt19937_64 rng(2024);
+    std::uniform_real_distribution<double> angle(-kPi, kPi), u(0.0, 1.0);
+    const int n = 5000;
+    int alarms = 0, unusable = 0;
+    for (int k = 0; k < n; ++k) {
+      const Eigen::Vector2d gamma = gamma_from_phi_psi(angle(rng), kPi * std::sqrt(u(rng)) * 0.999);
+      const Channels q = rig.frame(gamma, rng);
+      const ShapeEstimate e = k % 2 ? estimator.track(q) : estimator.estimate(q);
+      alarms += e.status == EstimateStatus::kModelMismatch;
+      unusable += !e.usable();
+    }
+    const double rate = static_cast<double>(alarms) / n;
+    std::cout << name << ": model_mismatch on " << alarms << " of " << n << " frames (" << 100.0 * rate
+              << " %), not usable " << unusable << "\n";
+    EXPECT_LE(rate, 0.01) << name;
+    EXPECT_LE(unusable, n / 100) << name;
+  }
 }
 
 }  // namespace

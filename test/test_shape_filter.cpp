@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ShapeFilter and the RTS smoother on simulated hand motion in the paper's
 // Config I, read at the MLX90393 datasheet's noise for the firmware's
 // setting (GAIN_SEL 7, OSR 0, DIG_FILT 2: 3.04 / 4.63 uT RMS, quantised to
@@ -681,6 +682,64 @@ TEST(Filter, DynamicSizeMatchesFixedSize) {
   bad = FilterOptions();
   bad.fast_accel_psd = 0.0;
   EXPECT_THROW(Filter(rig_model(setup), bad), std::invalid_argument);
+}
+
+// Issue 15: the filter's shape.status says when the data fit no shape: a
+// chain taken away (no_signal: predicted, not started on), fields of no
+// shape (model_mismatch, not usable), and a wrong-size vector is an error.
+TEST(Filter, NoSignalAndModelMismatchAreReported) {
+  const ballchain::Setup setup = paper();
+  const FieldModel model(rig_model(setup));
+  const SimRun run = slow_run(model, 1.0, 7);
+  ShapeFilter<> dynamic(rig_model(setup));
+  EXPECT_THROW((void)dynamic.update(Eigen::VectorXd::Zero(9), 0.0), std::invalid_argument);
+  EXPECT_THROW((void)dynamic.update(Eigen::VectorXd(), 0.0), std::invalid_argument);
+
+  Filter filter(rig_model(setup));
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, kSigmaXY_T);
+  auto absent = [&] {
+    Channels q;
+    for (int c = 0; c < 12; ++c) q[c] = noise(rng);
+    return q;
+  };
+  const FilterEstimate first = filter.update(absent(), 0.0);
+  EXPECT_EQ(first.status, FilterStatus::kNotInitialised);
+  EXPECT_EQ(first.shape.status, EstimateStatus::kNoSignal);
+  std::size_t k = 0;
+  for (; k < 100; ++k) {
+    const FilterEstimate f = filter.update(run.q_T[k], run.t_s[k]);
+    ASSERT_TRUE(f.shape.usable()) << k << ": " << to_string(f.shape.status);
+  }
+  for (int i = 0; i < 20; ++i, ++k) {
+    const FilterEstimate f = filter.update(absent(), run.t_s[k]);
+    EXPECT_EQ(f.status, FilterStatus::kPredicted);
+    EXPECT_EQ(f.shape.status, EstimateStatus::kNoSignal);
+    EXPECT_FALSE(f.shape.usable());
+  }
+  // Sign-flipped fields for a while: never usable (gated, re-initialised
+  // onto a mismatch, or a mismatch).
+  for (int i = 0; i < 200; ++i, ++k) {
+    const FilterEstimate f = filter.update(Channels(-run.q_T[k]), run.t_s[k]);
+    EXPECT_FALSE(f.shape.usable()) << i << ": " << to_string(f.status) << " " << to_string(f.shape.status);
+  }
+
+  // Without the gate every frame updates: a disturbed field (+30 uT on one
+  // channel, 10 sigma) is then the filter's own residual test's to catch.
+  FilterOptions open;
+  open.gate_innovations = false;
+  open.adapt_noise_scale = false;
+  Filter ungated(rig_model(setup), open);
+  for (k = 0; k < 100; ++k) ASSERT_TRUE(ungated.update(run.q_T[k], run.t_s[k]).shape.usable()) << k;
+  int updated_mismatch = 0;
+  for (int i = 0; i < 100; ++i, ++k) {
+    Channels q = run.q_T[k];
+    q[0] += 30e-6;
+    const FilterEstimate f = ungated.update(q, run.t_s[k]);
+    EXPECT_FALSE(f.shape.usable()) << i << ": " << to_string(f.status) << " " << to_string(f.shape.status);
+    updated_mismatch += f.status == FilterStatus::kUpdated && f.shape.status == EstimateStatus::kModelMismatch;
+  }
+  EXPECT_GT(updated_mismatch, 50);
 }
 
 // The smoother on its own terms: every frame's smoothed covariance is no

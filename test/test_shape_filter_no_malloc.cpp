@@ -1,115 +1,25 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The real-time contract of ShapeFilter::update(): no heap allocation, in
-// any build. Eigen's malloc guard is an assertion, compiled out by NDEBUG
-// (Release, asan), so this binary counts allocations itself: it replaces
-// malloc, calloc, realloc, aligned allocation and free (forwarding to
-// glibc's __libc_* entry points; operator new and Eigen both end up in
-// them); under AddressSanitizer, which owns malloc, it installs the
-// sanitizer's allocation hooks instead. A self-test first proves the
-// counter sees operator new, std::vector and Eigen's heap.
+// any build. Counted with allocation_counter.hpp (replaced operator
+// new/delete and malloc; sanitizer hooks under ASan), which, unlike Eigen's
+// malloc guard, NDEBUG does not compile out; its self-test
+// (AllocationCounter.SeesEveryForm) runs in this program too.
 
 #include <gtest/gtest.h>
 
-#include <atomic>
 #include <cstddef>
-#include <cstdlib>
 #include <limits>
 #include <random>
 #include <vector>
 
+#include "allocation_counter.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/shape_filter.hpp"
-
-namespace {
-std::atomic<long> g_allocations{0};
-std::atomic<bool> g_counting{false};
-inline void note_allocation() {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-}
-}  // namespace
-
-#if defined(__SANITIZE_ADDRESS__)
-extern "C" int __sanitizer_install_malloc_and_free_hooks(void (*malloc_hook)(const volatile void*, std::size_t),
-                                                          void (*free_hook)(const volatile void*));
-namespace {
-void asan_malloc_hook(const volatile void*, std::size_t) { note_allocation(); }
-void asan_free_hook(const volatile void*) {}
-const int g_hooks_installed = __sanitizer_install_malloc_and_free_hooks(asan_malloc_hook, asan_free_hook);
-}  // namespace
-#else
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void* __libc_memalign(std::size_t, std::size_t);
-void __libc_free(void*);
-
-void* malloc(std::size_t size) {
-  note_allocation();
-  return __libc_malloc(size);
-}
-void* calloc(std::size_t n, std::size_t size) {
-  note_allocation();
-  return __libc_calloc(n, size);
-}
-void* realloc(void* p, std::size_t size) {
-  note_allocation();
-  return __libc_realloc(p, size);
-}
-void* memalign(std::size_t alignment, std::size_t size) {
-  note_allocation();
-  return __libc_memalign(alignment, size);
-}
-void* aligned_alloc(std::size_t alignment, std::size_t size) {
-  note_allocation();
-  return __libc_memalign(alignment, size);
-}
-int posix_memalign(void** out, std::size_t alignment, std::size_t size) {
-  note_allocation();
-  void* p = __libc_memalign(alignment, size);
-  if (p == nullptr) return 12;  // ENOMEM
-  *out = p;
-  return 0;
-}
-void free(void* p) { __libc_free(p); }
-}
-#endif
 
 namespace ballchain {
 namespace {
 
-struct Counting {
-  Counting() {
-    g_allocations = 0;
-    g_counting = true;
-  }
-  ~Counting() { g_counting = false; }
-  long count() const { return g_allocations.load(); }
-};
-
-TEST(NoMallocCounter, SeesNewVectorAndEigen) {
-  long n_new = 0, n_vector = 0, n_eigen = 0;
-  {
-    Counting c;
-    int* volatile p = new int(3);
-    n_new = c.count();
-    delete p;
-  }
-  {
-    Counting c;
-    std::vector<double> v(100, 1.0);
-    n_vector = c.count();
-    EXPECT_EQ(v[3], 1.0);
-  }
-  {
-    Counting c;
-    Eigen::VectorXd v = Eigen::VectorXd::Ones(100);
-    n_eigen = c.count();
-    EXPECT_EQ(v[3], 1.0);
-  }
-  EXPECT_GE(n_new, 1);
-  EXPECT_GE(n_vector, 1);
-  EXPECT_GE(n_eigen, 1);
-}
+using Counting = ballchain::testing::AllocationCounter;
 
 template <int N>
 void run_without_heap(const FilterOptions& options) {

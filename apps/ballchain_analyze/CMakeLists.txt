@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain_analyze: thin command-line front end over ballchain::core.
 add_executable(ballchain_analyze
   main.cpp

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `calibrate`: labelled frames at known shapes -> model identification
 // (moment scale, per-sensor offsets, base pose), and with --region-gains the
 // paper's region gains, written into a complete setup file (docs/design.md
@@ -5,6 +6,8 @@
 // make held-out tip error worse (docs/accuracy.md).
 
 #include <set>
+#include <iostream>
+#include <optional>
 #include <sstream>
 
 #include "ballchain/atomic_file.hpp"
@@ -27,6 +30,7 @@ struct CalibrateOptions {
   bool per_ball = false;
   double huber_uT = 12.0;
   double gain_floor_uT = 0.1;
+  bool force = false;
 };
 
 // The field CSV's rows as frames at known shapes; every row must be labelled.
@@ -37,13 +41,8 @@ std::vector<LabelledFrame> labelled_frames(const std::vector<FieldSample>& sampl
     if (!sample.labelled()) {
       throw InputError(path, line + "not labelled; calibrate needs phi_deg and psi_deg of every frame");
     }
-    const double psi = *sample.psi_deg;
-    if (psi < 0.0 || psi > 180.0) {
-      std::ostringstream what;
-      what << line << "psi_deg " << psi << " outside [0, 180]";
-      throw InputError(path, what.str());
-    }
-    frames.push_back({gamma_from_phi_psi(*sample.phi_deg * kRadPerDeg, psi * kRadPerDeg), sample.field_T});
+    check_labels(sample, path);
+    frames.push_back({gamma_from_phi_psi(*sample.phi_deg * kRadPerDeg, *sample.psi_deg * kRadPerDeg), sample.field_T});
   }
   return frames;
 }
@@ -67,6 +66,8 @@ struct Calibration {
   Setup setup;
   std::vector<nlohmann::ordered_json> records;
   nlohmann::ordered_json summary;
+  /// Set when the fit's residual is beyond the noise model's bound.
+  std::optional<IdentifyResult> beyond_noise;
 };
 
 // Identification (when anything is fitted), then region gains (when asked
@@ -94,7 +95,10 @@ Calibration calibrate(const Setup& setup, const std::vector<LabelledFrame>& fram
       }
       c.summary["residual_rms_before_T"] = result.rms_before_T;
       c.summary["residual_rms_after_T"] = result.rms_after_T;
+      c.summary["residual_noise_ratio"] = result.residual_noise_ratio;
+      c.summary["saturated_readings"] = result.saturated_readings;
       c.summary["iterations"] = result.iterations;
+      if (!(result.residual_noise_ratio <= kCalibrationResidualLimit)) c.beyond_noise = result;
     } else if (frames.empty()) {
       throw CalibrationError("no labelled frames");
     }
@@ -151,17 +155,42 @@ void add_calibrate_command(CLI::App& app, Runner& run) {
                 "make held-out tip error worse (docs/accuracy.md)");
   sub->add_flag("--per-ball-moment", options->per_ball, "One moment scale per ball instead of one per chain");
   sub->add_option("--huber-uT", options->huber_uT, "Huber loss scale (0: least squares)")
-      ->check(CLI::NonNegativeNumber)
+      ->check(finite_range(0.0, 1e5))
       ->capture_default_str();
   sub->add_option("--gain-floor-uT", options->gain_floor_uT, "Region gains: e_M is floored at this")
-      ->check(CLI::PositiveNumber)
+      ->check(finite_positive(1e5))
       ->capture_default_str();
+  sub->add_flag("--force", options->force,
+                "Write the setup even when the residual after the fit is beyond the noise model's bound");
   set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& out) {
-    const std::vector<LabelledFrame> frames =
-        labelled_frames(read_field_csv(options->data_path, setup.num_sensors()), options->data_path);
+    const std::vector<FieldSample> samples = read_field_csv(options->data_path, setup.num_sensors());
+    const std::vector<LabelledFrame> frames = labelled_frames(samples, options->data_path);
     // The report waits until the setup file is written: a failed run prints
     // nothing on stdout. FileWriteError: exit 1, the input was fine.
     Calibration c = calibrate(setup, frames, *options);
+    if (c.beyond_noise) {
+      // The model cannot explain these data down to the sensor noise (wrong
+      // labels, fields from no chain, a disturbed rig): say how far off and
+      // where, and write nothing unless forced.
+      const IdentifyResult& r = *c.beyond_noise;
+      std::ostringstream what;
+      what.precision(3);
+      what << "calibrate: the residual after the fit is " << r.residual_noise_ratio << "x the sensor noise (RMS "
+           << r.rms_after_T * 1e6 << " uT; at most " << kCalibrationResidualLimit << "x): the model does not explain "
+           << options->data_path;
+      std::cerr << "ballchain_analyze: " << what.str() << "\n";
+      for (const IdentifyResult::FrameResidual& w : r.worst_frames) {
+        std::ostringstream line;
+        line.precision(3);
+        line << "ballchain_analyze: calibrate: worst: " << options->data_path << ": line " << samples[w.frame].line
+             << ": " << w.noise_ratio << "x the noise";
+        std::cerr << line.str() << "\n";
+      }
+      if (!options->force) {
+        std::cerr << "ballchain_analyze: calibrate: " << options->out_path << " not written (--force writes it anyway)\n";
+        return 1;
+      }
+    }
     write_calibrated_setup(c.setup, options->out_path);
     c.summary["out"] = options->out_path;
     write_report(c, options->common.csv, out);

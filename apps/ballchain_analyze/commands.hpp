@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Subcommands of ballchain_analyze. Each add_*_command registers its options
 // on `app` and, when chosen, sets `run` to the work it does; run returns the
@@ -5,9 +6,11 @@
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 
+#include "ballchain/field_csv.hpp"
 #include "ballchain/setup.hpp"
 #include "output.hpp"
 
@@ -21,6 +24,25 @@ struct CommonOptions {
   bool csv = false;
 };
 
+/// A number in [lo, hi] (open at lo when lo_open). CLI11's Range,
+/// PositiveNumber and NonNegativeNumber pass NaN (every comparison with it is
+/// false); these test "inside", so NaN and inf fail.
+inline CLI::Validator finite_range(double lo, double hi, bool lo_open = false) {
+  return CLI::Validator(
+      [lo, hi, lo_open](std::string& text) -> std::string {
+        double v = 0.0;
+        if (!CLI::detail::lexical_cast(text, v)) return "not a number: " + text;
+        const bool inside = (lo_open ? v > lo : v >= lo) && v <= hi;
+        if (inside) return "";
+        return "must be in " + std::string(lo_open ? "(" : "[") + CLI::detail::to_string(lo) + ", " +
+               CLI::detail::to_string(hi) + "], got " + text;
+      },
+      "FINITE in " + std::string(lo_open ? "(" : "[") + CLI::detail::to_string(lo) + ", " + CLI::detail::to_string(hi) +
+          "]");
+}
+/// A number in (0, hi].
+inline CLI::Validator finite_positive(double hi) { return finite_range(0.0, hi, true); }
+
 /// Adds --setup and --csv to a subcommand.
 void add_common_options(CLI::App& sub, CommonOptions& common);
 
@@ -31,6 +53,20 @@ class InputError : public std::runtime_error {
   /// "PATH: what", for a problem in the file at PATH.
   InputError(const std::string& path, const std::string& what) : std::runtime_error(path + ": " + what) {}
 };
+
+/// A labelled row's phi_deg in [-360, 360] and psi_deg in [0, 180] (NaN and
+/// 1e308 fail); else InputError "PATH: line N: ...".
+inline void check_labels(const FieldSample& sample, const std::string& path) {
+  if (!sample.labelled()) return;
+  const double phi = *sample.phi_deg, psi = sample.psi_deg ? *sample.psi_deg : 0.0;
+  auto fail = [&](const char* key, double value, const char* range) {
+    std::ostringstream what;  // 1e308 as 1e+308, not 309 digits
+    what << "line " << sample.line << ": " << key << " " << value << " outside " << range;
+    throw InputError(path, what.str());
+  };
+  if (!(phi >= -360.0 && phi <= 360.0)) fail("phi_deg", phi, "[-360, 360]");
+  if (!(psi >= 0.0 && psi <= 180.0)) fail("psi_deg", psi, "[0, 180]");
+}
 
 /// A subcommand's work once its setup is loaded: reads its input, writes
 /// its records to `out`, returns the exit code.

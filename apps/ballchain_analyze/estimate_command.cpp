@@ -1,9 +1,11 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `estimate`: the shape of every row of a field CSV (docs/analyses.md).
 // Per row (cold start, or --track), or the rows as consecutive frames through
 // the tracking filter (--filter) or the filter and its smoother (--smooth),
 // at the rows' t_s or at --rate-hz. All rows are read and checked before the
 // first estimate is printed.
 
+#include <cmath>
 #include <iostream>
 
 #include "ballchain/field_csv.hpp"
@@ -26,7 +28,16 @@ nlohmann::ordered_json estimate_to_json(const ShapeEstimate& e) {
   record["cost"] = e.cost;
   record["iterations"] = e.iterations;
   record["chi"] = e.chi;
-  record["tip_std_m"] = std::sqrt(e.tip_cov_m2.trace());
+  // Unknown (unobservable, overflowed, or no solve): null, never inf/NaN or a
+  // 0 that reads as certain.
+  record["covariance_known"] = e.covariance_known;
+  if (e.covariance_known) {
+    record["tip_std_m"] = std::sqrt(e.tip_cov_m2.trace());
+  } else {
+    record["tip_std_m"] = nullptr;
+  }
+  record["residual_chi2"] = std::isfinite(e.residual_chi2) ? nlohmann::ordered_json(e.residual_chi2) : nullptr;
+  record["residual_chi2_bound"] = e.residual_chi2_bound;
   record["channels_used"] = e.channels_used;
   record["ambiguous"] = e.ambiguous;
   return record;
@@ -62,7 +73,7 @@ void add_estimate_command(CLI::App& app, Runner& run) {
   auto options = std::make_shared<Options>();
   CLI::App* sub = app.add_subcommand("estimate", "Estimate the shape of each row of a field CSV (cold start, --track, --filter or --smooth)");
   add_common_options(*sub, options->common);
-  sub->add_option("--data", options->data_path, "Field CSV (docs/setup.md, 'Field data'); '-' or absent reads stdin");
+  sub->add_option("--data", options->data_path, "Field CSV (docs/design.md, section 4); '-' or absent reads stdin");
   auto* track = sub->add_flag("--track", options->track, "Warm-start each row from the previous one (a stream)");
   auto* filter = sub->add_flag("--filter", options->filter,
                                "The rows are consecutive frames: the tracking filter (ShapeFilter), with the gamma rate");
@@ -71,11 +82,12 @@ void add_estimate_command(CLI::App& app, Runner& run) {
   track->excludes(filter)->excludes(smooth);
   filter->excludes(smooth);
   sub->add_option("--rate-hz", options->rate_hz, "Frame rate for --filter/--smooth when the CSV has no t_s column")
-      ->check(CLI::PositiveNumber);
+      ->check(finite_positive(1e6));
   set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& writer) {
     const std::vector<FieldSample> samples =
         options->data_path == "-" ? read_field_csv(std::cin, "stdin", setup.num_sensors())
                                   : read_field_csv(options->data_path, setup.num_sensors());
+    for (const FieldSample& sample : samples) check_labels(sample, options->data_path == "-" ? "stdin" : options->data_path);
     const FieldModel model(rig_model(setup));
     auto write_row = [&](std::size_t row, nlohmann::ordered_json record, const Eigen::Vector3d& tip_m) {
       nlohmann::ordered_json out;

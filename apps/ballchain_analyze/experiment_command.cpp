@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `experiment`: a simulated run of the paper's experiment (its grid of
 // fixtures) on rigs drawn from a stated error model, read at the MLX90393
 // datasheet noise of the setup's settings and frame rate; the paper's method
@@ -61,7 +62,7 @@ struct ExperimentCommandOptions {
 };
 
 void add_error_model_options(CLI::App& sub, ExperimentCommandOptions& o) {
-  auto nonneg = CLI::NonNegativeNumber;
+  const CLI::Validator nonneg = finite_range(0.0, 1e6);  // uT, mm, deg: finite, not negative
   o.noise_xy = sub.add_option("--noise-xy-uT", o.noise_xy_uT,
                               "MLX90393 RMS noise, x and y (default: the datasheet's at the setup's settings)")
                    ->check(nonneg);
@@ -187,11 +188,11 @@ void add_experiment_command(CLI::App& app, Runner& run) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   sub->add_option("--hold-s", o->experiment.hold_s, "Test stream: hold at each fixture, s")
-      ->check(CLI::PositiveNumber)
+      ->check(finite_positive(3600.0))
       ->capture_default_str();
   sub->add_option("--move-speed-rad-s", o->experiment.move_speed_rad_s,
                   "Test stream: mean rate of (phi, psi) between fixtures, rad/s")
-      ->check(CLI::PositiveNumber)
+      ->check(finite_positive(100.0))
       ->capture_default_str();
   sub->add_option("--seed", o->experiment.seed, "Random seed")->capture_default_str();
   sub->add_flag("--no-sources", o->no_sources, "Skip the one-source-at-a-time runs");

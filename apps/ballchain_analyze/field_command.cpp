@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `field`: the model's prediction for one shape (docs/design.md section 7).
 
 #include <iostream>
@@ -20,10 +21,12 @@ void add_field_command(CLI::App& app, Runner& run) {
   auto options = std::make_shared<Options>();
   CLI::App* sub = app.add_subcommand("field", "Field at each sensor, ball positions and tip for one shape");
   add_common_options(*sub, options->common);
-  sub->add_option("--phi-deg", options->phi_deg, "Bending plane phi, degrees")->required();
+  sub->add_option("--phi-deg", options->phi_deg, "Bending plane phi, degrees, in [-360, 360]")
+      ->required()
+      ->check(finite_range(-360.0, 360.0));
   sub->add_option("--psi-deg", options->psi_deg, "Bending angle psi, degrees, in [0, 180]")
       ->required()
-      ->check(CLI::Range(0.0, 180.0));
+      ->check(finite_range(0.0, 180.0));
   sub->add_flag("--jacobian", options->jacobian, "Also print dq/dgamma (rows in q order)");
   set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& out) {
     const FieldModel model(rig_model(setup));

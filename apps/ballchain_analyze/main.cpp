@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_analyze: the model, the estimator, the paper's analyses and
 // calibration from the command line. Contract: docs/design.md section 7.
 
@@ -25,7 +26,9 @@ std::string describe_unknown_subcommand(const CLI::App& app, int argc, char** ar
 
 }  // namespace
 
-int main(int argc, char** argv) {
+namespace {
+
+int run(int argc, char** argv) {
   using namespace ballchain::analyze;
   CLI::App app{"ballchain_analyze: shape sensing of ball chains: model, estimator, analyses, calibration"};
   app.require_subcommand(1, 1);
@@ -43,4 +46,11 @@ int main(int argc, char** argv) {
       [&](const CLI::ParseError&) { return describe_unknown_subcommand(app, argc, argv); });
   if (code != ballchain::app::kContinue) return code;
   return run();
+}
+
+}  // namespace
+
+// Any exception that escapes is one line and exit 2 (app_support.hpp).
+int main(int argc, char** argv) {
+  return ballchain::app::run_guarded("ballchain_analyze", [&] { return run(argc, argv); });
 }

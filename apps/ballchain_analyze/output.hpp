@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Result output of ballchain_analyze: one JSON object per line on stdout, or
 // CSV (header from the first record; arrays flattened as key_0, key_1, ...).

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `sensitivity`: the paper's Monte Carlo of tip error against noise level
 // (docs/design.md sections 2 and 7). Progress on stderr.
 
@@ -27,7 +28,7 @@ void add_sensitivity_command(CLI::App& app, Runner& run) {
   add_common_options(*sub, options->common);
   sub->add_option("--noise-pct", options->noise_pct, "Noise levels, comma separated (\"5\" = 3 sigma of 5 %)")
       ->delimiter(',')
-      ->check(CLI::NonNegativeNumber)
+      ->check(finite_range(0.0, 1000.0))
       ->capture_default_str();
   sub->add_option("--samples", options->samples, "Noisy samples per configuration and level")
       ->check(CLI::PositiveNumber)

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `settings`: for each MLX90393 (OSR, DIG_FILT) the datasheet allows at
 // HALLCONF 0xC, at the setup's gain, the frame rate and the tip error a
 // short simulated run of a motion gives per frame and with ShapeFilter;
@@ -29,13 +30,13 @@ void add_settings_command(CLI::App& app, Runner& run) {
       ->check(CLI::IsMember({"hold", "sweep", "hand"}))
       ->capture_default_str();
   sub->add_option("--speed-rad-s", o->settings.speed_rad_s, "Peak rate of (phi, psi) for sweep and hand, rad/s")
-      ->check(CLI::PositiveNumber)
+      ->check(finite_positive(100.0))
       ->capture_default_str();
   sub->add_option("--runs", o->settings.runs, "Simulated runs per setting (the same motions for every setting)")
       ->check(CLI::Range(1, 100))
       ->capture_default_str();
   sub->add_option("--duration-s", o->settings.duration_s, "Length of each run, s (statistics from 0.5 s on)")
-      ->check(CLI::Range(1.0, 60.0))
+      ->check(finite_range(1.0, 60.0))
       ->capture_default_str();
   sub->add_option("--seed", o->settings.seed, "Random seed")->capture_default_str();
   set_work(*sub, run, o->common, [o](const Setup& setup, RecordWriter& out) {

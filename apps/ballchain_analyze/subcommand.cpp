@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The skeleton every subcommand shares (commands.hpp): common options, the
 // setup, the record writer, and one place that turns errors into exit codes.
 

@@ -1,7 +1,9 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // `tare`: frames with the chain absent -> per-sensor background offsets and
 // each channel's noise (its standard deviation, `noise_T`), written into a
 // complete setup file (docs/design.md sections 4 and 7, docs/setup.md).
 
+#include <iostream>
 #include <string>
 
 #include "ballchain/analysis.hpp"
@@ -19,6 +21,7 @@ void add_tare_command(CLI::App& app, Runner& run) {
     CommonOptions common;
     std::string data_path;
     std::string out_path;
+    bool force = false;
   };
   auto options = std::make_shared<Options>();
   CLI::App* sub = app.add_subcommand(
@@ -27,6 +30,8 @@ void add_tare_command(CLI::App& app, Runner& run) {
   sub->add_option("--data", options->data_path, "Field CSV of frames with the chain absent (labels empty)")->required();
   sub->add_option("--out", options->out_path, "Setup file to write (the input setup with the offsets and noise)")
       ->required();
+  sub->add_flag("--force", options->force,
+                "Write the setup even when the tare looks wrong (spread far above the sensor noise, saturated readings)");
   set_work(*sub, run, options->common, [options](Setup& setup, RecordWriter& out) {
     const std::vector<FieldSample> samples = read_field_csv(options->data_path, setup.num_sensors());
     std::vector<Eigen::VectorXd> frames;
@@ -43,6 +48,14 @@ void add_tare_command(CLI::App& app, Runner& run) {
       tare = compute_tare(setup, frames);
     } catch (const CalibrationError& e) {
       throw InputError(options->data_path, e.what());
+    }
+    // A tare taken with the chain present (or a field that moved) would be
+    // written as offsets and noise no later run can undo: refuse it.
+    const std::vector<std::string> warnings = tare_warnings(setup, tare);
+    for (const std::string& w : warnings) std::cerr << "ballchain_analyze: " << w << "\n";
+    if (!warnings.empty() && !options->force) {
+      std::cerr << "ballchain_analyze: tare: " << options->out_path << " not written (--force writes it anyway)\n";
+      return 1;
     }
     apply_tare(setup, tare);
     write_calibrated_setup(setup, options->out_path);  // FileWriteError: exit 1, the input was fine

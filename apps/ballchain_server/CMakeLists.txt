@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain_server: the daemon, a thin executable over ballchain::server::Server.
 if(NOT TARGET ballchain_server_engine OR NOT BALLCHAIN_BUILD_APPS)
   return()

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_server: reads the sensor board, estimates the chain's shape and
 // publishes BALLCHAIN_RAW, BALLCHAIN_SHAPE and BALLCHAIN_STATUS on LCM
 // (docs/design.md section 6, docs/host.md).
@@ -26,9 +27,7 @@ static_assert(std::atomic<bool>::is_always_lock_free, "the signal handler needs 
 
 void on_signal(int) { g_stop.store(true); }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   CLI::App app{"ballchain_server: sensor board -> shape estimates on LCM"};
   std::string setup_path, lcm_url;
   ballchain::server::ServerOptions options;
@@ -120,4 +119,10 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "ballchain_server: %s\n", e.what());
     return 2;
   }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return ballchain::app::run_guarded("ballchain_server", [&] { return run(argc, argv); });
 }

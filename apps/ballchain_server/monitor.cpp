@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_monitor: the demo's live view. Subscribes to PREFIX SHAPE (the
 // filter's estimate by default), SHAPE_FRAME (the per-frame estimate, when
 // the server publishes it), TRUTH and STATUS and prints, a few times a
@@ -76,6 +77,13 @@ struct View {
 // The status column: the filter's status for a filter estimate.
 const char* status_name(const ballchain::shape_t& m) {
   if (m.source == ballchain::lcm::kSourceFilter) {
+    // The estimate's verdict first: a filter step on data that fit no shape.
+    switch (m.status) {
+      case 5: return "filter: model-mismatch";
+      case 6: return "filter: no-signal";
+      case 7: return "filter: unobservable";
+      default: break;
+    }
     switch (m.filter_status) {
       case 0: return "filter: updated";
       case 1: return "filter: gated";
@@ -90,13 +98,18 @@ const char* status_name(const ballchain::shape_t& m) {
     case 1: return "iter-limit";
     case 2: return "invalid";
     case 4: return "failure";
+    case 5: return "model-mismatch";
+    case 6: return "no-signal";
+    case 7: return "unobservable";
     default: return "?";
   }
 }
 
 }  // namespace
 
-int main(int argc, char** argv) {
+namespace {
+
+int run(int argc, char** argv) {
   CLI::App app{"ballchain_monitor: live estimates against the truth"};
   std::string lcm_url, prefix = "BALLCHAIN_", setup_path;
   double rate_hz = 4, duration_s = 0;
@@ -191,4 +204,11 @@ int main(int argc, char** argv) {
   summary(v.shape.source == ballchain::lcm::kSourceFilter ? "filter (SHAPE)" : "SHAPE", v.shape_err);
   if (v.frame_err.count > 0) summary("per-frame (SHAPE_FRAME)", v.frame_err);
   return 0;
+}
+
+}  // namespace
+
+// Any exception that escapes is one line and exit 2 (app_support.hpp).
+int main(int argc, char** argv) {
+  return ballchain::app::run_guarded("ballchain_monitor", [&] { return run(argc, argv); });
 }

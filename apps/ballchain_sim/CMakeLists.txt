@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain_sim: a simulated sensor board on a pty (the firmware's frames
 # from the forward model), with its ground truth on LCM.
 if(NOT TARGET ballchain_lcm OR NOT BALLCHAIN_BUILD_APPS)

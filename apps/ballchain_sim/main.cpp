@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_sim: a simulated sensor board (wire protocol 2, docs/protocol.md).
 //
 // Writes the firmware's DATA frames (the shared encoder, ballchain_wire.h)
@@ -28,6 +29,7 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <stdlib.h>
+#include <sys/stat.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -115,15 +117,55 @@ struct Pty {
   }
 };
 
+// --link replaces only what ballchain_sim makes: a symlink to a pty (a
+// stale one from an earlier run included). Anything else at that path is the
+// user's: a file, a folder, a device, a link elsewhere.
+bool is_pty_link(const std::string& path, std::string* target = nullptr) {
+  struct stat st {};
+  if (::lstat(path.c_str(), &st) != 0 || !S_ISLNK(st.st_mode)) return false;
+  char buf[4096];
+  const ssize_t n = ::readlink(path.c_str(), buf, sizeof buf - 1);
+  if (n <= 0) return false;
+  const std::string to(buf, static_cast<std::size_t>(n));
+  if (target != nullptr) *target = to;
+  return to.rfind("/dev/pts/", 0) == 0;
+}
+
+/// Empty when --link may be made at `link`; else the one-line reason.
+std::string link_problem(const std::string& link) {
+  struct stat st {};
+  if (link.empty() || ::lstat(link.c_str(), &st) != 0) return "";
+  if (is_pty_link(link)) return "";
+  return "--link " + link + ": exists and is not a link to a pty (ballchain_sim replaces only its own links; "
+         "remove it or choose another path)";
+}
+
 bool update_link(const std::string& link, const std::string& target) {
   if (link.empty()) return true;
-  const std::string tmp = link + ".tmp";
-  ::unlink(tmp.c_str());
-  if (::symlink(target.c_str(), tmp.c_str()) != 0 || ::rename(tmp.c_str(), link.c_str()) != 0) {
+  const std::string problem = link_problem(link);  // again: the path may have been taken since the start
+  if (!problem.empty()) {
+    std::fprintf(stderr, "ballchain_sim: %s\n", problem.c_str());
+    return false;
+  }
+  // A name of its own for the new link (symlink() never replaces), renamed
+  // over the old link so the path always resolves.
+  const std::string tmp = link + ".tmp." + std::to_string(::getpid());
+  if (::symlink(target.c_str(), tmp.c_str()) != 0) {
     std::fprintf(stderr, "ballchain_sim: %s: cannot make the symlink: %s\n", link.c_str(), std::strerror(errno));
     return false;
   }
+  if (::rename(tmp.c_str(), link.c_str()) != 0) {
+    std::fprintf(stderr, "ballchain_sim: %s: cannot make the symlink: %s\n", link.c_str(), std::strerror(errno));
+    ::unlink(tmp.c_str());
+    return false;
+  }
   return true;
+}
+
+/// Removes `link` only while it is the link this run made (to `target`).
+void remove_link(const std::string& link, const std::string& target) {
+  std::string to;
+  if (!link.empty() && is_pty_link(link, &to) && to == target) ::unlink(link.c_str());
 }
 
 std::int64_t steady_ns() { return ballchain::lcm::steady_ns(); }
@@ -456,7 +498,7 @@ bool Board::unplug_and_replug(Pty& pty) {
   pty.close_pty();
   pending_.clear();
   std::fprintf(stderr, "ballchain_sim: closed the pty (unplug); reopening in %.1f s\n", o_.reopen_gap_s);
-  ::unlink(o_.link.c_str());
+  remove_link(o_.link, pty.path);
   timespec gap{static_cast<time_t>(o_.reopen_gap_s), static_cast<long>(std::fmod(o_.reopen_gap_s, 1.0) * 1e9)};
   nanosleep(&gap, nullptr);
   if (!open_and_announce(pty, o_.link)) return false;
@@ -529,14 +571,16 @@ void Board::report() const {
                static_cast<unsigned long long>(frames_sent_), static_cast<unsigned long long>(dropped_));
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   namespace app = ballchain::app;
   CLI::App cli{"ballchain_sim: a simulated ballchain sensor board on a pty"};
   Options o;
   add_options(cli, o);
   if (const int code = app::parse_command_line(cli, argc, argv, kProgram); code != app::kContinue) return code;
+  if (const std::string problem = link_problem(o.link); !problem.empty()) {
+    std::fprintf(stderr, "ballchain_sim: %s\n", problem.c_str());
+    return app::kExitUsage;
+  }
   if (!ballchain::lcm::Channels::prefix_fits(o.prefix)) {
     std::fprintf(stderr, "ballchain_sim: --channel-prefix: at most %zu characters (LCM channel names are <= 63)\n",
                  ballchain::lcm::Channels::kMaxPrefixLength);
@@ -555,9 +599,18 @@ int main(int argc, char** argv) {
   std::signal(SIGPIPE, SIG_IGN);
 
   Pty pty;
-  if (!open_and_announce(pty, o.link) || !board.run(pty)) return app::kExitRuntime;
+  if (!open_and_announce(pty, o.link) || !board.run(pty)) {
+    remove_link(o.link, pty.path);
+    return app::kExitRuntime;
+  }
   board.report();
   pty.close_pty();
-  if (!o.link.empty()) ::unlink(o.link.c_str());
+  remove_link(o.link, pty.path);
   return app::kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return ballchain::app::run_guarded(kProgram, [&] { return run(argc, argv); });
 }

@@ -1,13 +1,48 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #include "app_support.hpp"
 
+#include "ballchain/version.hpp"
+
+#include <glog/logging.h>
+
+#include <exception>
 #include <iostream>
 
 namespace ballchain::app {
 
-const char* version() { return BALLCHAIN_VERSION; }
+const char* version() { return kVersion; }
+
+namespace {
+
+// libceres logs through glog: uninitialised, glog prints "Logging before
+// InitGoogleLogging()" and Ceres' warnings around the program's one-line
+// errors. Initialised once, to stderr only (no log files in /tmp), and
+// silent below FATAL.
+void quiet_glog(const std::string& program) {
+  if (google::IsGoogleLoggingInitialized()) return;
+  FLAGS_logtostderr = true;
+  FLAGS_minloglevel = google::GLOG_FATAL;
+  FLAGS_stderrthreshold = google::GLOG_FATAL;
+  static const std::string name = program;  // glog keeps the pointer
+  google::InitGoogleLogging(name.c_str());
+}
+
+}  // namespace
+
+int run_guarded(const std::string& program, const std::function<int()>& body) {
+  try {
+    return body();
+  } catch (const std::exception& e) {
+    std::cerr << program << ": " << e.what() << "\n";
+  } catch (...) {
+    std::cerr << program << ": unexpected error (not a std::exception)\n";
+  }
+  return kExitUsage;
+}
 
 int parse_command_line(CLI::App& app, int argc, const char* const* argv, const std::string& program,
                        const UsageDescriber& describe) {
+  quiet_glog(program);
   app.set_version_flag("--version", program + " " + version(), "Print \"" + program + " VERSION\" and exit");
   try {
     app.parse(argc, argv);

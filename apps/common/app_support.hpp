@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // What every ballchain program's main() shares, so they all behave alike
 // (docs/design.md section 7): exit code 2 and one line "PROGRAM: what" for
@@ -26,7 +27,9 @@ const char* version();
 using UsageDescriber = std::function<std::string(const CLI::ParseError&)>;
 
 /// Adds --version ("PROGRAM VERSION", exit 0; it works without the required
-/// options) and parses. Returns kContinue, or the exit code: 0 after --help
+/// options) and parses. Also initialises glog (libceres logs through it) once,
+/// silenced below FATAL and never to files, so only the program's own lines
+/// reach stderr. Returns kContinue, or the exit code: 0 after --help
 /// or --version, kExitUsage after a usage error (printed as one line).
 int parse_command_line(CLI::App& app, int argc, const char* const* argv, const std::string& program,
                        const UsageDescriber& describe = {});
@@ -34,6 +37,11 @@ int parse_command_line(CLI::App& app, int argc, const char* const* argv, const s
 /// Prints "PROGRAM: message (see --help)"; returns kExitUsage. For checks
 /// CLI11 cannot express.
 int usage_error(const std::string& program, const std::string& message);
+
+/// Runs the program's body: an exception that escapes it (a bug, or an
+/// input no check foresaw) ends the program as every other error does, one
+/// line "PROGRAM: what" and kExitUsage, never an abort.
+int run_guarded(const std::string& program, const std::function<int()>& body);
 
 /// Loads a setup file; on a SetupError prints "PROGRAM: what" (the error
 /// names the file and the field) and returns nothing: exit kExitUsage.

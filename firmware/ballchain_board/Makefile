@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # Headless build of the sketch with Debian's arduino-mk (firmware/README.md).
 #   make -C firmware/ballchain_board OBJDIR=/tmp/ballchain_fw
 # CMake's target ballchain_firmware runs this with OBJDIR in the build tree.

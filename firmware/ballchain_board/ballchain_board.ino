@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_board: reads four MLX90393 magnetometers (I2C 0x0C..0x0F) at the
 // sensors' own rate and streams one DATA frame per measurement round over the
 // UART at 1,000,000 baud (docs/protocol.md, firmware/README.md).

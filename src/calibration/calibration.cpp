@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Calibration: tare, the paper's region gains, model identification with
 // ceres::Problem (see ballchain/calibration.hpp for the maths).
 
@@ -12,6 +13,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <sstream>
@@ -181,6 +183,7 @@ Flat flatten(const std::vector<Block>& fitted) {
 // Sum of squares and count of the given residual blocks (no loss function),
 // in units of kResidualScale_T.
 struct ResidualStats {
+  std::vector<double> r;  // the residuals, in block order
   double sum2 = 0.0;
   int count = 0;
   double rms() const { return count > 0 ? std::sqrt(sum2 / count) : 0.0; }
@@ -191,11 +194,12 @@ ResidualStats evaluate_residuals(ceres::Problem& problem, const std::vector<cere
   eval.residual_blocks = blocks;
   eval.apply_loss_function = false;
   double cost = 0.0;
-  std::vector<double> r;
-  problem.Evaluate(eval, &cost, &r, nullptr, nullptr);
   ResidualStats s;
-  for (double v : r) s.sum2 += v * v;
-  s.count = static_cast<int>(r.size());
+  if (!problem.Evaluate(eval, &cost, &s.r, nullptr, nullptr)) {
+    throw CalibrationError("calibrate: the model is not finite at these parameters (check the frames and the setup)");
+  }
+  for (double v : s.r) s.sum2 += v * v;
+  s.count = static_cast<int>(s.r.size());
   return s;
 }
 
@@ -210,11 +214,15 @@ void check_identifiable(ceres::Problem& problem, const std::vector<ceres::Residu
   eval.apply_loss_function = false;
   double cost = 0.0;
   ceres::CRSMatrix crs;
-  problem.Evaluate(eval, &cost, nullptr, nullptr, &crs);
+  // An unchecked failure here (an inf residual) left J 0 x 0 for the SVD.
+  if (!problem.Evaluate(eval, &cost, nullptr, nullptr, &crs) || crs.num_rows == 0 || crs.num_cols == 0) {
+    throw CalibrationError("calibrate: the model or its Jacobian is not finite at these parameters (check the frames)");
+  }
   Eigen::MatrixXd J = Eigen::MatrixXd::Zero(crs.num_rows, crs.num_cols);
   for (int r = 0; r < crs.num_rows; ++r) {
     for (int idx = crs.rows[r]; idx < crs.rows[r + 1]; ++idx) J(r, crs.cols[idx]) = crs.values[idx];
   }
+  if (!J.allFinite()) throw CalibrationError("calibrate: the Jacobian is not finite at these parameters (check the frames)");
   const Eigen::VectorXd column_norm = J.colwise().norm().transpose();
   for (int c = 0; c < J.cols(); ++c) {
     if (column_norm[c] == 0.0) {
@@ -275,24 +283,32 @@ TareResult compute_tare(const Setup& setup, const std::vector<Eigen::VectorXd>& 
   if (frames.empty()) throw CalibrationError("tare: no frames (record frames with the chain absent)");
   Eigen::VectorXd sum = Eigen::VectorXd::Zero(n), sum2 = Eigen::VectorXd::Zero(n);
   Eigen::VectorXi count = Eigen::VectorXi::Zero(n);
+  // A reading at or beyond the sensor's range is dropped, as the estimator
+  // drops it (one 1e308 cell would otherwise become the offset).
+  Eigen::VectorXd range_T(n);
+  for (int i = 0; i < n; ++i) range_T[i] = setup.sensors[i / 3].range_T;
+  auto usable = [&](double v, int i) { return std::isfinite(v) && std::abs(v) < range_T[i]; };
+  TareResult t;
   for (std::size_t f = 0; f < frames.size(); ++f) {
     if (frames[f].size() != n) {
       throw CalibrationError("tare: frame " + std::to_string(f) + " has " + std::to_string(frames[f].size()) +
                              " channels, the setup " + std::to_string(n));
     }
     for (int i = 0; i < n; ++i) {
-      if (!std::isfinite(frames[f][i])) continue;
+      if (!usable(frames[f][i], i)) {
+        t.saturated_readings += std::isfinite(frames[f][i]) ? 1 : 0;
+        continue;
+      }
       sum[i] += frames[f][i];
       ++count[i];
     }
   }
-  TareResult t;
   t.frames = static_cast<int>(frames.size());
   Eigen::VectorXd mean(n);
   for (int i = 0; i < n; ++i) {
     if (count[i] == 0) {
       throw CalibrationError("tare: sensor " + setup.sensors[i / 3].name + " axis " + "xyz"[i % 3] +
-                             " has no finite reading in any frame");
+                             " has no finite reading within its range_T in any frame");
     }
     mean[i] = sum[i] / count[i];
   }
@@ -300,7 +316,7 @@ TareResult compute_tare(const Setup& setup, const std::vector<Eigen::VectorXd>& 
   int used = 0;
   for (const Eigen::VectorXd& f : frames) {
     for (int i = 0; i < n; ++i) {
-      if (!std::isfinite(f[i])) continue;
+      if (!usable(f[i], i)) continue;
       before += f[i] * f[i];
       after += (f[i] - mean[i]) * (f[i] - mean[i]);
       sum2[i] += (f[i] - mean[i]) * (f[i] - mean[i]);
@@ -329,6 +345,29 @@ TareResult compute_tare(const Setup& setup, const std::vector<Eigen::VectorXd>& 
     }
   }
   return t;
+}
+
+std::vector<std::string> tare_warnings(const Setup& setup, const TareResult& tare, double max_spread_ratio) {
+  std::vector<std::string> warnings;
+  if (tare.saturated_readings > 0) {
+    warnings.push_back("tare: " + std::to_string(tare.saturated_readings) +
+                       " readings at or beyond the sensors' range_T, dropped (a magnet near a sensor?)");
+  }
+  const Eigen::VectorXd datasheet = datasheet_noise_T(setup);
+  for (int j = 0; j < setup.num_sensors() && j < static_cast<int>(tare.std_T.size()); ++j) {
+    for (int a = 0; a < 3; ++a) {
+      const double spread = tare.std_T[j][a], noise = datasheet[3 * j + a];
+      if (spread > max_spread_ratio * noise) {
+        std::ostringstream w;
+        w.precision(3);
+        w << "tare: sensor " << setup.sensors[j].name << " axis " << "xyz"[a] << ": spread " << spread * 1e6
+          << " uT is " << spread / noise << "x the datasheet noise " << noise * 1e6
+          << " uT (chain present, or the field changed during the tare?)";
+        warnings.push_back(w.str());
+      }
+    }
+  }
+  return warnings;
 }
 
 void apply_tare(Setup& setup, const TareResult& tare) {
@@ -423,7 +462,9 @@ class ModelIdentification {
   bool sensor_poses() const { return options_.sensor_position || options_.sensor_orientation; }
   bool per_ball() const { return options_.moment && options_.per_ball_moment; }
 
-  // One residual block per frame and sensor with a finite reading.
+  // One residual block per frame and sensor with a finite reading within
+  // the sensor's range_T (a saturated axis drops that sensor's reading, as
+  // the estimator drops the channel; else it would be absorbed into an offset).
   void add_data(const std::vector<LabelledFrame>& frames) {
     std::vector<Eigen::Vector2d> centres;
     const std::vector<int> index = shape_index(frames, &centres);
@@ -434,6 +475,12 @@ class ModelIdentification {
       for (int j = 0; j < m_; ++j) {
         const Eigen::Vector3d q = frames[f].field_T.segment<3>(3 * j);
         if (!q.allFinite()) continue;  // a missing reading: that sensor is left out of this frame
+        if (!(q.cwiseAbs().maxCoeff() < start_.sensors[j].range_T)) {
+          ++saturated_readings_;
+          continue;
+        }
+        block_frame_.push_back(static_cast<int>(f));
+        block_sensor_.push_back(j);
         auto* functor = new SensorResidual{&geometry_[index[f]], &start_.chain.moment_Am2,
                                            start_.world_T_base.translation(), start_.sensors[j].world_p_sensor_m, q,
                                            start_.sensors[j].world_R_sensor.transpose()};
@@ -447,7 +494,7 @@ class ModelIdentification {
              sensor_dp_mm_[j].data(), sensor_w_mrad_[j].data()}));
       }
     }
-    if (data_blocks_.empty()) throw CalibrationError("calibrate: no finite readings in the frames");
+    if (data_blocks_.empty()) throw CalibrationError("calibrate: no finite readings within range_T in the frames");
   }
 
   // Stage 1: chain scale, offsets, base pose. Per-ball scales and sensor
@@ -563,6 +610,8 @@ class ModelIdentification {
     result.shapes = num_shapes_;
     result.rms_before_T = before_.rms() * kResidualScale_T;
     result.rms_after_T = after.rms() * kResidualScale_T;
+    result.saturated_readings = saturated_readings_;
+    judge_residual(after, result);
     for (const Block& b : fitted_) {
       std::vector<double> cov(b.size * b.size);
       covariance.GetCovarianceBlock(b.data, b.data, cov.data());
@@ -575,6 +624,33 @@ class ModelIdentification {
         param.std = std::sqrt(std::max(0.0, cov[i * b.size + i] * variance)) * b.to_si;
         result.parameters.push_back(param);
       }
+    }
+  }
+
+  // The fit against the noise model: RMS of residual / channel sigma
+  // (1 when the model explains the data down to the noise), and the frames
+  // that fit worst.
+  void judge_residual(const ResidualStats& after, IdentifyResult& result) const {
+    const Eigen::VectorXd sigma_T = channel_sigma_T(start_);
+    std::vector<double> frame_sum2(static_cast<std::size_t>(result.frames), 0.0);
+    std::vector<int> frame_count(static_cast<std::size_t>(result.frames), 0);
+    double sum2 = 0.0;
+    for (std::size_t b = 0; b < block_frame_.size(); ++b) {
+      for (int a = 0; a < 3; ++a) {
+        const double z = after.r[3 * b + a] * kResidualScale_T / sigma_T[3 * block_sensor_[b] + a];
+        sum2 += z * z;
+        frame_sum2[block_frame_[b]] += z * z;
+        ++frame_count[block_frame_[b]];
+      }
+    }
+    result.residual_noise_ratio = std::sqrt(sum2 / std::max<std::size_t>(1, 3 * block_frame_.size()));
+    std::vector<std::pair<double, int>> by_frame;
+    for (int f = 0; f < result.frames; ++f) {
+      if (frame_count[f] > 0) by_frame.emplace_back(std::sqrt(frame_sum2[f] / frame_count[f]), f);
+    }
+    std::sort(by_frame.begin(), by_frame.end(), std::greater<>());
+    for (std::size_t k = 0; k < by_frame.size() && k < 3; ++k) {
+      result.worst_frames.push_back({by_frame[k].second, by_frame[k].first});
     }
   }
 
@@ -646,6 +722,8 @@ class ModelIdentification {
   int num_shapes_ = 0;
   ceres::Problem problem_;
   std::vector<ceres::ResidualBlockId> data_blocks_;  // the measurements, without the priors
+  std::vector<int> block_frame_, block_sensor_;       // frame and sensor of each data block
+  int saturated_readings_ = 0;
   std::vector<Block> fitted_;
   ResidualStats before_;
 };

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain::io: the host side of the sensor board's serial link. A POSIX
 # serial port (termios raw 8N1, poll() with timeouts, unplug detection) and a
 # frame stream over the shared wire decoder that converts counts to tesla and

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // FrameStream: wire decoder + counts to tesla + stream statistics.
 #include "ballchain/io/frame_stream.hpp"
 
@@ -63,6 +64,7 @@ StreamEvent FrameStream::push(std::uint8_t byte, std::int64_t host_utime, std::i
   }
   if (decoder_.type == BALLCHAIN_WIRE_TYPE_DATA) {
     if (!ballchain_wire_unpack_data(decoder_.buffer, decoder_.length, &wire_data_)) {
+      ++stats_.frames_malformed;
       return StreamEvent::kMalformed;
     }
     convert(wire_data_, host_utime, arrival_ns);
@@ -84,19 +86,23 @@ StreamEvent FrameStream::on_frame() {
       ++stats_.error_frames;
       return StreamEvent::kError;
     default:
+      ++stats_.other_frames;
       return StreamEvent::kOther;
   }
+  ++stats_.frames_malformed;
   return StreamEvent::kMalformed;
 }
 
 void FrameStream::convert(const ballchain_wire_data_t& frame, std::int64_t host_utime, std::int64_t arrival_ns) {
-  // Sequence gaps: a forward jump below 2^31 is lost frames; a backward
-  // jump is a board restart (its clock restarts too).
+  // Sequence gaps: a forward jump of at most kMaxSequenceGap is lost
+  // frames (across the 32-bit wrap too); a backward or bigger jump is a
+  // board restart (its clock restarts too), else one corrupt seq would
+  // count 2^31 lost frames, and the return to the old sequence as many again.
   bool reset = !have_seq_;
   if (have_seq_) {
     const std::uint32_t gap = frame.seq - (last_seq_ + 1u);
     if (gap != 0) {
-      if (gap < 0x80000000u) {
+      if (gap <= kMaxSequenceGap) {
         stats_.frames_dropped += gap;
       } else {
         ++stats_.board_resets;

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // SerialPort: termios raw 8N1 over a POSIX device, see serial_port.hpp.
 #include "ballchain/io/serial_port.hpp"
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain::lcm: the LCM side of the host. Message types generated from
 # lcmtypes/ballchain/*.lcm into the build tree (C++ headers; Python modules
 # for scripts; a jar of Java classes for lcm-spy when javac exists), the
@@ -82,7 +83,7 @@ target_link_libraries(ballchain_lcm PUBLIC ballchain::core ballchain::io PkgConf
 target_compile_options(ballchain_lcm PRIVATE ${BALLCHAIN_WARNINGS})
 
 # Installed: the library, its headers and the generated C++ message headers
-# (include/ballchain/*_t.hpp), the .lcm files, the Python messages
+# (ballchain/*_t.hpp), the .lcm files, the Python messages
 # (share/ballchain/python, for PYTHONPATH) and the jar for lcm-spy.
 set_target_properties(ballchain_lcm PROPERTIES EXPORT_NAME lcm)
 install(TARGETS ballchain_lcm EXPORT ballchainTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})

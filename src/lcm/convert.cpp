@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Adapters between ballchain types and LCM messages.
 #include "ballchain/lcm/convert.hpp"
 
@@ -73,11 +74,14 @@ shape_t to_message(const ShapeEstimate& e, std::int64_t utime, std::int32_t seq,
   msg.psi_rad = e.psi_rad;
   for (int a = 0; a < 3; ++a) msg.tip_m[a] = e.tip_m[a];
   fill_balls(msg, e.ball_m);
+  // An infinite (unknown) covariance goes out as -1 on the diagonal: never
+  // a non-finite number on the wire, never a 0 that reads as certainty.
+  const bool unknown = !e.tip_cov_m2.allFinite();
   for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) msg.tip_cov_m2[r][c] = e.tip_cov_m2(r, c);
+    for (int c = 0; c < 3; ++c) msg.tip_cov_m2[r][c] = unknown ? (r == c ? -1.0 : 0.0) : e.tip_cov_m2(r, c);
   }
-  msg.cost = e.cost;
-  msg.chi = e.chi;
+  msg.chi = std::isfinite(e.chi) ? e.chi : 0.0;
+  msg.cost = std::isfinite(e.cost) ? e.cost : -1.0;
   msg.iterations = static_cast<std::int16_t>(std::min(e.iterations, 32767));
   msg.status = static_cast<std::int8_t>(e.status);
   msg.lost_track_recovered = e.lost_track_recovered;
@@ -100,6 +104,7 @@ shape_t to_message(const FilterEstimate& f, std::int64_t utime, std::int32_t seq
 shape_t truth_message(const FieldModel& model, const Eigen::Vector2d& gamma, std::int64_t utime, std::int32_t seq) {
   ShapeEstimate e;
   e.status = EstimateStatus::kConverged;
+  e.covariance_known = true;  // the truth: exactly known (0)
   e.gamma = gamma;
   e.phi_rad = phi_from_gamma(gamma);
   e.psi_rad = psi_from_gamma(gamma);

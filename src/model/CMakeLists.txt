@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain::model: the real-time layer. Dipole field, chain kinematics,
 # field model with analytic Jacobians, the shape estimator and the filter.
 # Header-heavy: everything is in the headers, and the one source file holds

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The instantiations that shape_estimator.hpp and shape_filter.hpp declare
 // `extern template`: 12 channels (four sensors) and the dynamic size.
 

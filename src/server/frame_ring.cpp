@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #include "ballchain/server/frame_ring.hpp"
 
 namespace ballchain::server {

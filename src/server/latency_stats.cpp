@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #include "ballchain/server/latency_stats.hpp"
 
 #include <algorithm>

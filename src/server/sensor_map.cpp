@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #include "ballchain/server/sensor_map.hpp"
 
 #include <algorithm>
@@ -48,7 +49,8 @@ std::int64_t SensorMap::gather(const io::RawField& f, double* q_T) {
     for (int a = 0; a < 3; ++a) q_T[3 * j + a] = i >= 0 ? f.field_T[i][a] : nan;
     s.last_status = i >= 0 ? f.sensor_status[i] : -1;
     if (i < 0) continue;
-    if (f.sensor_status[i] != 0) {
+    if (f.sensor_status[i] != 0) {  // never a reading, whatever numbers it carries (a replayed log may)
+      for (int a = 0; a < 3; ++a) q_T[3 * j + a] = nan;
       ++s.frames_flagged;
       continue;
     }

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Server: reader thread (serial or LCM -> frames) and worker thread
 // (estimate, publish). See server.hpp for the contract.
 #include "ballchain/server/server.hpp"
@@ -7,6 +8,7 @@
 #include <cinttypes>
 #include <cstdio>
 #include <cstring>
+#include <sys/stat.h>
 #include <limits>
 #include <memory>
 #include <mutex>
@@ -20,6 +22,7 @@
 #include "ballchain/lcm/convert.hpp"
 #include "ballchain/server/frame_ring.hpp"
 #include "ballchain/server/latency_stats.hpp"
+#include "ballchain/server/recorded_frames.hpp"
 #include "ballchain/server/sensor_map.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
@@ -334,50 +337,6 @@ std::vector<int> setup_addresses(const Setup& setup) {
   return out;
 }
 
-/// Recorded raw_field_t (a replayed log, or LCM input) -> frames for the
-/// estimator, their clocks mapped as live: the running minimum of (host
-/// receive - board close) over the stream, restarted when the board clock
-/// went back (a board reset). The recorded age of each measurement at its
-/// arrival is kept: its steady time is now - (utime - sample time).
-class RecordedFrames {
- public:
-  explicit RecordedFrames(const Setup& setup) : setup_(setup) {}
-
-  /// `raw` as it arrives now (steady clock `arrival_ns`); the setup's
-  /// addresses stand in for the ones raw_field_t does not carry.
-  QueuedFrame convert(const raw_field_t& raw, std::int64_t arrival_ns, std::uint64_t* saturated) {
-    QueuedFrame q;
-    io::RawField& f = q.raw;
-    f.host_utime = raw.utime;
-    f.arrival_ns = arrival_ns;
-    f.board_utime = raw.board_utime;
-    f.seq = static_cast<std::uint32_t>(raw.seq);
-    f.num_sensors = std::min<int>({raw.num_sensors, io::kMaxSensors, static_cast<int>(raw.field_T.size()),
-                                   static_cast<int>(raw.sensor_status.size()),
-                                   static_cast<int>(raw.sample_utime.size())});
-    *saturated = 0;
-    for (int j = 0; j < f.num_sensors; ++j) {
-      for (int a = 0; a < 3; ++a) f.field_T[j][a] = raw.field_T[j][a];
-      f.sensor_status[j] = raw.sensor_status[j];
-      f.sample_utime[j] = raw.sample_utime[j];
-      f.address[j] = static_cast<std::uint8_t>(setup_.sensors[std::min(j, setup_.num_sensors() - 1)].i2c_address);
-      *saturated += raw.sensor_status[j] == io::kSensorSaturated;
-    }
-    if (have_board_ && f.board_utime < last_board_utime_) clock_.reset();
-    have_board_ = true;
-    last_board_utime_ = f.board_utime;
-    clock_.observe(f.host_utime, f.board_utime);
-    q.board_to_steady_us = clock_.offset_us() + (f.arrival_ns / 1000 - f.host_utime);
-    return q;
-  }
-
- private:
-  const Setup& setup_;
-  io::BoardClock clock_;
-  bool have_board_ = false;
-  std::int64_t last_board_utime_ = 0;
-};
-
 }  // namespace
 
 struct Server::Impl {
@@ -407,9 +366,9 @@ struct Server::Impl {
   io::StreamStats stream_stats;  // snapshot from the reader (replay, LCM input: their own counts)
   bool connected = false;
   std::uint64_t reconnects = 0;
-  // Good CRC, payload did not parse: io::StreamStats does not count these
-  // (push() reports each as kMalformed), so the reader does.
-  std::uint64_t frames_malformed = 0;
+  // ERROR frames about an address the setup lacks (the reader counts them:
+  // the io layer does not know the setup).
+  std::uint64_t protocol_errors = 0;
 
   // --- worker only ---------------------------------------------------------
   std::unique_ptr<AnyEstimator> estimator;  // what SHAPE carries
@@ -428,6 +387,13 @@ struct Server::Impl {
     if (!options.replay_log.empty()) return options.replay_log;
     if (!options.lcm_input.empty()) return "lcm:" + options.lcm_input;
     return options.device;
+  }
+
+  bool setup_has_address(int address) const {
+    for (const SensorSpec& sensor : setup.sensors) {
+      if (sensor.i2c_address == address) return true;
+    }
+    return false;
   }
 
   void publish_stats(const io::FrameStream& stream, bool is_connected) {
@@ -478,9 +444,13 @@ struct Server::Impl {
       ++converged;
     } else {
       ++not_converged;
-      const std::string what = msg.source == kSourceFilter
-                                   ? std::string("filter ") + to_string(static_cast<FilterStatus>(msg.filter_status))
-                                   : std::string(to_string(status));
+      // The estimate's status (model_mismatch, no_signal, ...), and for the
+      // filter what it did with the frame.
+      const std::string what =
+          std::string(to_string(status)) +
+          (msg.source == kSourceFilter
+               ? std::string(" (filter ") + to_string(static_cast<FilterStatus>(msg.filter_status)) + ")"
+               : std::string());
       log.print(std::string("estimate-") + what, std::string("estimate of frame ") + std::to_string(f.seq) + ": " + what);
     }
   }
@@ -495,8 +465,13 @@ struct Server::Impl {
       std::lock_guard<std::mutex> lock(stats_mutex);
       s = stream_stats;
       msg.device_connected = connected;
-      msg.frames_malformed = static_cast<std::int64_t>(frames_malformed);
+      msg.protocol_errors = static_cast<std::int64_t>(protocol_errors);
     }
+    msg.frames_malformed = static_cast<std::int64_t>(s.frames_malformed);
+    msg.frames_unknown = static_cast<std::int64_t>(s.other_frames);
+    msg.info_frames = static_cast<std::int64_t>(s.info_frames);
+    msg.error_frames = static_cast<std::int64_t>(s.error_frames);
+    msg.board_resets = static_cast<std::int64_t>(s.board_resets);
     msg.frames_ok = static_cast<std::int64_t>(s.frames_ok);
     msg.frames_rejected = static_cast<std::int64_t>(s.frames_rejected());
     msg.frames_bad_crc = static_cast<std::int64_t>(s.frames_bad_crc);
@@ -573,6 +548,8 @@ struct Server::Impl {
     SettingsSync settings;
     bool info_logged = false;
     std::uint64_t board_resets = 0;  // stream.stats().board_resets already handled
+    bool have_seq = false;
+    std::uint32_t last_seq = 0;
     Link(const Setup& setup, RateLimitedLog& log) : settings(setup, log) {}
   };
 
@@ -582,6 +559,7 @@ struct Server::Impl {
     link.clock.reset();
     link.info_logged = false;
     link.board_resets = stream.stats().board_resets;
+    link.have_seq = false;
     link.settings.start();
     send_query(port);
   }
@@ -596,10 +574,14 @@ struct Server::Impl {
         if (stream.stats().board_resets != link.board_resets) {  // the board restarted: its clock and settings too
           link.board_resets = stream.stats().board_resets;
           link.clock.reset();
-          log.print("board-reset", options.device + ": the board restarted (sequence number went back to " +
-                                       std::to_string(f.seq) + ")");
+          const std::string from = link.have_seq ? std::to_string(link.last_seq) + " to " : std::string();
+          log.print("board-reset", options.device + ": the board restarted (sequence number " + from +
+                                       std::to_string(f.seq) + ": backwards, or a jump of more than " +
+                                       std::to_string(io::kMaxSequenceGap) + " frames)");
           link.settings.start();
         }
+        link.have_seq = true;
+        link.last_seq = f.seq;
         link.clock.observe(f.arrival_ns / 1000, f.board_utime);
         QueuedFrame q;
         q.raw = f;
@@ -630,6 +612,17 @@ struct Server::Impl {
       }
       case io::StreamEvent::kError: {
         const ballchain_wire_error_t& e = stream.error();
+        // Address 0 is the bus or every sensor; any other must be one of the setup's.
+        if (e.address != 0 && !setup_has_address(e.address)) {
+          {
+            std::lock_guard<std::mutex> lock(stats_mutex);
+            ++protocol_errors;
+          }
+          log.print("board-error-unknown-address",
+                    "board reports an ERROR (" + std::string(error_code_name(e.code)) + ") for sensor " +
+                        hex2(e.address) + ", which the setup does not have (counted as a protocol error)");
+          break;
+        }
         if (e.code == BALLCHAIN_ERROR_BAD_SETTINGS) {  // SettingsSync says which and what
           link.settings.on_error(e);
           break;
@@ -654,13 +647,14 @@ struct Server::Impl {
                   60.0);
         break;
       case io::StreamEvent::kMalformed:
-        {
-          std::lock_guard<std::mutex> lock(stats_mutex);
-          ++frames_malformed;
-        }
-        log.print("malformed", options.device + ": a frame with a good CRC did not parse (protocol mismatch?)");
+        log.print("malformed", options.device + ": a frame with a good CRC did not parse (protocol mismatch?): " +
+                                   std::to_string(stream.stats().frames_malformed) + " so far");
         break;
       case io::StreamEvent::kOther:
+        log.print("unknown-type", options.device + ": frames of a type this host does not know (newer firmware?): " +
+                                      std::to_string(stream.stats().other_frames) + " so far",
+                  60.0);
+        break;
       case io::StreamEvent::kNone:
         break;
     }
@@ -724,10 +718,28 @@ struct Server::Impl {
     }
   }
 
+  /// Sleeps until steady `due_ns`, in slices, so `stop` (SIGINT) is seen
+  /// within 50 ms. False when stopped.
+  static bool sleep_until(std::int64_t due_ns, const std::atomic<bool>& stop) {
+    for (;;) {
+      if (stop.load(std::memory_order_relaxed)) return false;
+      const std::int64_t left = due_ns - steady_ns();
+      if (left <= 0) return true;
+      std::this_thread::sleep_for(std::chrono::nanoseconds(std::min<std::int64_t>(left, 50000000)));
+    }
+  }
+
   /// Re-estimates the raw_field_t events on options.replay_channel of a log.
   /// A log with none is an error that names the channels it does have (the
-  /// output prefix never renames the input).
+  /// output prefix never renames the input); a file in which LCM finds no
+  /// event at all is "not an lcm log". Malformed events are skipped and
+  /// counted (frames_malformed).
   int run_replay(const std::atomic<bool>& stop) {
+    struct stat st {};
+    if (::stat(options.replay_log.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) {
+      log.line(options.replay_log + ": cannot read the lcm-logger file (not a regular file)");
+      return 1;
+    }
     ::lcm::LogFile log_file(options.replay_log, "r");
     if (!log_file.good()) {
       log.line(options.replay_log + ": cannot read the lcm-logger file");
@@ -738,47 +750,73 @@ struct Server::Impl {
       connected = true;
     }
     const std::string& channel = options.replay_channel;
+    constexpr std::size_t kMaxChannelNames = 16;  // named in the error; a hostile log has any number
     std::set<std::string> other_channels;
-    std::uint64_t decoded = 0, undecodable = 0;
-    std::int64_t first_log_utime = -1, start_ns = 0;
-    RecordedFrames frames(setup);
+    std::uint64_t events = 0, decoded = 0, undecodable = 0, malformed = 0;
+    bool paced = false;
+    std::int64_t anchor_log_utime = 0, anchor_ns = 0;
+    const std::int64_t max_pause_ns = static_cast<std::int64_t>(kMaxReplayPauseS * 1e9);
+    RecordedFrames frames(setup_addresses(setup));
     while (!stop.load(std::memory_order_relaxed)) {
       const ::lcm::LogEvent* event = log_file.readNextEvent();
       if (event == nullptr) break;
+      ++events;
       if (event->channel != channel) {
-        other_channels.insert(event->channel);
+        if (other_channels.size() < kMaxChannelNames) other_channels.insert(event->channel);
         continue;
       }
       if (options.replay_speed > 0) {  // pace by the log's timestamps
         const std::int64_t now = steady_ns();
-        if (first_log_utime < 0) {
-          first_log_utime = event->timestamp;
-          start_ns = now;
+        // In double: hostile timestamps must not overflow the arithmetic.
+        const double due_ns = paced ? static_cast<double>(anchor_ns) +
+                                          (static_cast<double>(event->timestamp) - anchor_log_utime) * 1000.0 /
+                                              options.replay_speed
+                                    : static_cast<double>(now);
+        // A jump forward beyond kMaxReplayPauseS, or back in time: pace on
+        // from this event instead of waiting (10^15 us would be 30 years).
+        if (!paced || due_ns < static_cast<double>(now) - max_pause_ns ||
+            due_ns > static_cast<double>(now) + max_pause_ns) {
+          paced = true;
+          anchor_log_utime = event->timestamp;
+          anchor_ns = now;
+        } else if (!sleep_until(static_cast<std::int64_t>(due_ns), stop)) {
+          break;
         }
-        const std::int64_t due_ns =
-            start_ns + static_cast<std::int64_t>((event->timestamp - first_log_utime) * 1000.0 / options.replay_speed);
-        if (due_ns > now) std::this_thread::sleep_for(std::chrono::nanoseconds(due_ns - now));
       }
-      raw_field_t raw;
-      if (raw.decode(event->data, 0, event->datalen) < 0) {
+      QueuedFrame q;
+      const RecordedFrames::Result r = frames.convert(event->data, event->datalen, steady_ns(), &q);
+      if (r == RecordedFrames::Result::kUndecodable) {
         ++undecodable;
         continue;
       }
+      if (r == RecordedFrames::Result::kMalformed) {
+        ++malformed;
+        {
+          std::lock_guard<std::mutex> lock(stats_mutex);
+          ++stream_stats.frames_malformed;
+        }
+        log.print("replay-malformed", options.replay_log + ": skipped a malformed raw_field_t event (" +
+                                          std::to_string(malformed) + " so far; e.g. num_sensors out of range)");
+        continue;
+      }
       ++decoded;
-      std::uint64_t saturated = 0;
-      const QueuedFrame q = frames.convert(raw, steady_ns(), &saturated);
       {
         std::lock_guard<std::mutex> lock(stats_mutex);
         ++stream_stats.frames_ok;
-        stream_stats.samples_saturated += saturated;
+        stream_stats.samples_saturated = frames.samples_saturated();
       }
       estimate_and_publish(q);
     }
     if (decoded == 0 && !stop.load(std::memory_order_relaxed)) {
+      if (events == 0 && st.st_size > 0) {  // LCM found no event header in the whole file
+        log.line(options.replay_log + ": not an lcm log (no lcm-logger event in its " + std::to_string(st.st_size) +
+                 " bytes)");
+        return 1;
+      }
       std::string line = options.replay_log + ": no raw_field_t to replay on " + channel;
-      if (undecodable > 0) {
-        line += " (" + std::to_string(undecodable) +
-                " events did not decode as raw_field_t: recorded before protocol 2?)";
+      if (undecodable > 0 || malformed > 0) {
+        line += " (" + std::to_string(undecodable + malformed) +
+                " events did not decode as raw_field_t or were malformed: recorded before protocol 2?)";
       } else if (other_channels.empty()) {
         line += ": the log has no events";
       } else {
@@ -786,6 +824,7 @@ struct Server::Impl {
         for (auto it = other_channels.begin(); it != other_channels.end(); ++it) {
           line += (it == other_channels.begin() ? "" : ", ") + *it;
         }
+        if (other_channels.size() == kMaxChannelNames) line += ", ...";
         line += " (choose one with --replay-channel)";
       }
       log.line(line);
@@ -794,6 +833,10 @@ struct Server::Impl {
     if (undecodable > 0) {
       log.line(options.replay_log + ": " + std::to_string(undecodable) + " " + channel +
                " events did not decode as raw_field_t");
+    }
+    if (malformed > 0) {
+      log.line(options.replay_log + ": " + std::to_string(malformed) + " malformed " + channel +
+               " events skipped");
     }
     log.line("replayed " + std::to_string(decoded) + " frames from " + options.replay_log + " (" + channel + ")");
     publish_status(steady_ns());
@@ -804,7 +847,7 @@ struct Server::Impl {
   /// ring, as the serial reader does with frames. `device_connected` means a
   /// message arrived within the last second.
   void lcm_reader_loop(const std::atomic<bool>& stop) {
-    RecordedFrames frames(setup);
+    RecordedFrames frames(setup_addresses(setup));
     std::int64_t last_message_ns = -1;
     std::uint64_t undecodable = 0;
     struct Handler {
@@ -815,19 +858,29 @@ struct Server::Impl {
       void on_raw(const ::lcm::ReceiveBuffer* rbuf, const std::string& channel) {
         const std::int64_t now = steady_ns();
         last_message_ns = now;
-        raw_field_t raw;
-        if (raw.decode(rbuf->data, 0, rbuf->data_size) < 0) {
+        QueuedFrame q;
+        const RecordedFrames::Result r =
+            frames.convert(rbuf->data, static_cast<int>(rbuf->data_size), now, &q);
+        if (r == RecordedFrames::Result::kUndecodable) {
           ++undecodable;
           s.log.print("lcm-input-undecodable", channel + ": " + std::to_string(undecodable) +
                                                    " messages did not decode as raw_field_t (protocol 2)");
           return;
         }
-        std::uint64_t saturated = 0;
-        const QueuedFrame q = frames.convert(raw, now, &saturated);
+        if (r == RecordedFrames::Result::kMalformed) {
+          std::uint64_t malformed = 0;
+          {
+            std::lock_guard<std::mutex> lock(s.stats_mutex);
+            malformed = ++s.stream_stats.frames_malformed;
+          }
+          s.log.print("lcm-input-malformed", channel + ": " + std::to_string(malformed) +
+                                                 " malformed raw_field_t skipped (e.g. num_sensors out of range)");
+          return;
+        }
         {
           std::lock_guard<std::mutex> lock(s.stats_mutex);
           ++s.stream_stats.frames_ok;
-          s.stream_stats.samples_saturated += saturated;
+          s.stream_stats.samples_saturated = frames.samples_saturated();
           s.connected = true;
         }
         s.ring.push(q);
@@ -892,7 +945,12 @@ ServerTotals Server::totals() const {
     t.frames_ok = s.stream_stats.frames_ok;
     t.frames_rejected = s.stream_stats.frames_rejected();
     t.frames_bad_crc = s.stream_stats.frames_bad_crc;
-    t.frames_malformed = s.frames_malformed;
+    t.frames_malformed = s.stream_stats.frames_malformed;
+    t.frames_unknown = s.stream_stats.other_frames;
+    t.info_frames = s.stream_stats.info_frames;
+    t.error_frames = s.stream_stats.error_frames;
+    t.board_resets = s.stream_stats.board_resets;
+    t.protocol_errors = s.protocol_errors;
     t.sequence_gaps = s.stream_stats.frames_dropped;
     t.bytes_discarded = s.stream_stats.bytes_discarded;
     t.reconnects = s.reconnects;
@@ -917,15 +975,18 @@ ServerTotals Server::totals() const {
 
 std::string Server::summary_line() const {
   const ServerTotals t = totals();
-  char buf[640];
+  char buf[900];
   std::snprintf(buf, sizeof buf,
                 "frames_ok %" PRIu64 ", frames_rejected %" PRIu64 " (bad CRC %" PRIu64 "), frames_malformed %" PRIu64
                 ", frames_dropped %" PRIu64 " (sequence gaps %" PRIu64 ", host queue %" PRIu64
                 "), bytes_discarded %" PRIu64 ", estimates %" PRIu64 " (converged %" PRIu64 ", skipped frames %" PRIu64
-                "), reconnects %" PRIu64 ", latency p50 %.0f us p99 %.0f us max %.0f us, samples_saturated %" PRIu64,
+                "), reconnects %" PRIu64 ", latency p50 %.0f us p99 %.0f us max %.0f us, samples_saturated %" PRIu64
+                ", board_resets %" PRIu64 ", frames_unknown %" PRIu64 ", info_frames %" PRIu64 ", error_frames %" PRIu64
+                " (protocol errors %" PRIu64 ")",
                 t.frames_ok, t.frames_rejected, t.frames_bad_crc, t.frames_malformed, t.frames_dropped,
                 t.sequence_gaps, t.host_queue_drops, t.bytes_discarded, t.estimates, t.estimates_converged, t.skipped,
-                t.reconnects, t.latency_p50_us, t.latency_p99_us, t.latency_max_us, t.samples_saturated);
+                t.reconnects, t.latency_p50_us, t.latency_p99_us, t.latency_max_us, t.samples_saturated,
+                t.board_resets, t.frames_unknown, t.info_frames, t.error_frames, t.protocol_errors);
   return buf;
 }
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain::setup: the files. The setup YAML (reading, validation, writing)
 # and its conversion to the model's RigModel, the labelled field CSV, the
 # MLX90393 datasheet tables, atomic file replacement. yaml-cpp is private.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #include "ballchain/calib_files.hpp"
 
 #include <sys/stat.h>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // LSB and frame period of a setup's sensors (ballchain/channel_noise.hpp,
 // ballchain/setup.hpp).
 

@@ -1,13 +1,16 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #include "ballchain/field_csv.hpp"
 
 #include "ballchain/atomic_file.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
+#include <utility>
 
 namespace ballchain {
 namespace {
@@ -19,6 +22,28 @@ std::vector<std::string> split(const std::string& line) {
   while (std::getline(s, cell, ',')) cells.push_back(cell);
   if (!line.empty() && line.back() == ',') cells.emplace_back();
   return cells;
+}
+
+// std::getline with a bound: a stream without line ends (stdin from
+// /dev/zero) must not grow one line without limit.
+bool read_line(std::istream& in, std::string& line, std::size_t max_bytes, bool* too_long) {
+  line.clear();
+  *too_long = false;
+  std::streambuf* buf = in.rdbuf();
+  if (buf == nullptr || !in.good()) return false;
+  for (;;) {
+    const int c = buf->sbumpc();
+    if (c == std::char_traits<char>::eof()) {
+      in.setstate(std::ios::eofbit);
+      return !line.empty();
+    }
+    if (c == '\n') return true;
+    if (line.size() >= max_bytes) {
+      *too_long = true;
+      return true;
+    }
+    line.push_back(static_cast<char>(c));
+  }
 }
 
 std::string trim(const std::string& s) {
@@ -38,7 +63,12 @@ std::string field_csv_header(int num_sensors, bool with_time) {
 }
 
 std::vector<FieldSample> read_field_csv(const std::string& path, int num_sensors) {
-  std::ifstream file(path);
+  try {
+    check_regular_file(path, kMaxFieldCsvBytes, "field data");
+  } catch (const FileReadError& e) {
+    throw FieldCsvError(e.what());
+  }
+  std::ifstream file(path);  // the stream reader bounds it again, should it grow
   if (!file) throw FieldCsvError(path + ": cannot open field data");
   return read_field_csv(file, path, num_sensors);
 }
@@ -52,8 +82,15 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
   };
   bool header_seen = false, with_time = false;
   std::vector<FieldSample> samples;
-  while (std::getline(file, line)) {
+  std::size_t bytes = 0;
+  bool too_long = false;
+  while (read_line(file, line, kMaxFieldCsvBytes - std::min(bytes, kMaxFieldCsvBytes), &too_long)) {
     ++line_number;
+    // A stream (stdin) is bounded like a file: never an unbounded read.
+    bytes += line.size() + 1;
+    if (too_long || bytes > kMaxFieldCsvBytes) {
+      fail("more than " + std::to_string(kMaxFieldCsvBytes) + " bytes of field data");
+    }
     if (trim(line).empty() || line[0] == '#') continue;
     const std::vector<std::string> cells = split(line);
     if (!header_seen) {

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Setup files: strict YAML reading (every problem is one line naming the file
 // and the field), validation of the physical invariants, and writing.
 
@@ -69,6 +70,27 @@ std::string sensor_settings_problem(const SensorSettings& s) {
 
 namespace {
 
+// A value from the file as it goes into an error line: control characters
+// escaped (a quoted YAML scalar may hold a newline) and long values cut, so
+// the error stays one readable line.
+std::string printable(const std::string& value, std::size_t kMax = 60) {
+  std::string out;
+  for (std::size_t i = 0; i < value.size() && i < kMax; ++i) {
+    const unsigned char c = static_cast<unsigned char>(value[i]);
+    if (c == '\n') {
+      out += "\\n";
+    } else if (c < 0x20 || c == 0x7F) {
+      char buf[8];
+      std::snprintf(buf, sizeof buf, "\\x%02X", c);
+      out += buf;
+    } else {
+      out += static_cast<char>(c);
+    }
+  }
+  if (value.size() > kMax) out += "...";
+  return out;
+}
+
 // Reads YAML nodes with the dotted path of each field, so every error names
 // exactly where it is: "file.yaml: sensors[2].position_m[1]: ...".
 class Reader {
@@ -82,8 +104,13 @@ class Reader {
   void expect_map(const YAML::Node& node, const std::string& field, const std::set<std::string>& allowed) const {
     if (!node.IsMap()) fail(field.empty() ? "(top level)" : field, "expected a mapping");
     for (const auto& kv : node) {
-      const std::string key = kv.first.as<std::string>();
-      if (allowed.count(key) == 0) fail(join(field, key), "unknown key (allowed: " + list(allowed) + ")");
+      // `? [a, b]: 3` makes a key that is a list: as<std::string>() would throw.
+      if (!kv.first.IsScalar()) {
+        fail(field.empty() ? "(top level)" : field,
+             "a key that is not a plain name (line " + std::to_string(kv.first.Mark().line + 1) + ")");
+      }
+      const std::string key = kv.first.Scalar();
+      if (allowed.count(key) == 0) fail(join(field, printable(key)), "unknown key (allowed: " + list(allowed) + ")");
     }
   }
 
@@ -96,15 +123,15 @@ class Reader {
   double number(const YAML::Node& node, const std::string& field) const {
     if (!node.IsScalar()) fail(field, "expected a number");
     double value = 0.0;
-    if (!YAML::convert<double>::decode(node, value)) fail(field, "expected a number, got '" + node.Scalar() + "'");
-    if (!std::isfinite(value)) fail(field, "not a finite number ('" + node.Scalar() + "')");
+    if (!YAML::convert<double>::decode(node, value)) fail(field, "expected a number, got '" + printable(node.Scalar()) + "'");
+    if (!std::isfinite(value)) fail(field, "not a finite number ('" + printable(node.Scalar()) + "')");
     return value;
   }
 
   int integer(const YAML::Node& node, const std::string& field) const {
     if (!node.IsScalar()) fail(field, "expected an integer");
     int value = 0;
-    if (!YAML::convert<int>::decode(node, value)) fail(field, "expected an integer, got '" + node.Scalar() + "'");
+    if (!YAML::convert<int>::decode(node, value)) fail(field, "expected an integer, got '" + printable(node.Scalar()) + "'");
     return value;
   }
 
@@ -193,6 +220,11 @@ ChainSpec read_chain(const Reader& in, const YAML::Node& node) {
   ChainSpec chain;
   chain.num_balls = in.integer(in.required(node, "chain", "num_balls"), "chain.num_balls");
   if (chain.num_balls < 1) in.fail("chain.num_balls", "must be at least 1, got " + std::to_string(chain.num_balls));
+  // Checked here, before the moments are allocated (2147483647 balls would not fit).
+  if (chain.num_balls > FieldModel::kMaxBalls) {
+    in.fail("chain.num_balls", "at most " + std::to_string(FieldModel::kMaxBalls) + " balls are supported, got " +
+                                   std::to_string(chain.num_balls));
+  }
   chain.ball_diameter_m = in.number(in.required(node, "chain", "ball_diameter_m"), "chain.ball_diameter_m");
   const bool has_remanence = static_cast<bool>(node["remanence_T"]);
   const bool has_moment = static_cast<bool>(node["moment_Am2"]);
@@ -311,7 +343,7 @@ void validate_setup(const Setup& setup, const std::string& source) {
   for (int j = 0; j < setup.num_sensors(); ++j) {
     const SensorSpec& s = setup.sensors[j];
     const std::string field = "sensors[" + std::to_string(j) + "]";
-    if (!names.insert(s.name).second) in.fail(field + ".name", "duplicate sensor name '" + s.name + "'");
+    if (!names.insert(s.name).second) in.fail(field + ".name", "duplicate sensor name '" + printable(s.name) + "'");
     if (s.i2c_address < 0 || s.i2c_address > 0x7F) in.fail(field + ".i2c_address", "not a 7-bit I2C address");
     if (!addresses.insert(s.i2c_address).second) in.fail(field + ".i2c_address", "duplicate I2C address");
     check_rotation(in, s.world_R_sensor, field + ".rotation");
@@ -372,15 +404,36 @@ void validate_setup(const Setup& setup, const std::string& source) {
   }
 }
 
+namespace {
+
+// Unique I2C addresses: at most one sensor per 7-bit address.
+constexpr std::size_t kMaxSensors = 128;
+
+Setup read_setup(const Reader& in, const YAML::Node& root, const std::string& source);
+
+}  // namespace
+
 Setup parse_setup(const std::string& yaml_text, const std::string& source) {
   const Reader in(source);
   YAML::Node root;
   try {
     root = YAML::Load(yaml_text);
   } catch (const YAML::Exception& e) {
-    throw SetupError(source + ": line " + std::to_string(e.mark.line + 1) + ": not valid YAML: " + e.msg);
+    throw SetupError(source + ": line " + std::to_string(e.mark.line + 1) + ": not valid YAML: " + printable(e.msg, 200));
   }
   if (!root || root.IsNull()) throw SetupError(source + ": file is empty");
+  try {
+    return read_setup(in, root, source);
+  } catch (const YAML::Exception& e) {
+    // The Reader checks every node it converts; this is the net under it, so
+    // that no yaml-cpp exception leaves without the file's name.
+    throw SetupError(source + ": line " + std::to_string(e.mark.line + 1) + ": " + printable(e.msg, 200));
+  }
+}
+
+namespace {
+
+Setup read_setup(const Reader& in, const YAML::Node& root, const std::string& source) {
   in.expect_map(root, "", {"name", "chain", "world_T_base", "sensors", "settings", "estimator", "region_gains"});
   Setup setup;
   setup.name = root["name"] ? in.text(root["name"], "name") : std::string();
@@ -394,6 +447,10 @@ Setup parse_setup(const std::string& yaml_text, const std::string& source) {
 
   const YAML::Node sensors = in.required(root, "", "sensors");
   if (!sensors.IsSequence()) in.fail("sensors", "expected a list of sensors");
+  if (sensors.size() > kMaxSensors) {
+    in.fail("sensors", "at most " + std::to_string(kMaxSensors) + " sensors (one per 7-bit I2C address), got " +
+                           std::to_string(sensors.size()));
+  }
   std::optional<SensorSettings> common;
   if (root["settings"]) common = read_settings(in, root["settings"], "settings", SensorSettings{});
   for (std::size_t j = 0; j < sensors.size(); ++j) {
@@ -416,12 +473,16 @@ Setup parse_setup(const std::string& yaml_text, const std::string& source) {
   return setup;
 }
 
+}  // namespace
+
 Setup load_setup(const std::string& path) {
-  std::ifstream file(path);
-  if (!file) throw SetupError(path + ": cannot open setup file");
-  std::stringstream text;
-  text << file.rdbuf();
-  return parse_setup(text.str(), path);
+  std::string text;
+  try {
+    text = read_regular_file(path, kMaxSetupFileBytes, "setup file");
+  } catch (const FileReadError& e) {
+    throw SetupError(e.what());
+  }
+  return parse_setup(text, path);
 }
 
 namespace {

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // A rig whose truth differs from its setup file (ballchain/simulated_rig.hpp).
 
 #include "ballchain/simulated_rig.hpp"

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain::wire: the board/host protocol (frames, CRC, decoder, counts to
 # tesla). Its only copy lives inside the Arduino sketch, so the Arduino IDE
 # and arduino-mk compile the very same files for the board; this target

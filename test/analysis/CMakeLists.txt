@@ -1,4 +1,5 @@
-# Tests of the analyses and calibration (include/ballchain/analysis.hpp,
+# SPDX-License-Identifier: BSD-3-Clause
+# Tests of the analyses and calibration (ballchain/analysis.hpp,
 # calibration.hpp) and of their ballchain_analyze subcommands. References:
 # the paper's numbers (docs/design.md section 2) and synthetic truth generated
 # inside each test with fixed seeds.

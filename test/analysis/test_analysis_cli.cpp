@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_analyze observability, sensitivity, experiment, tare, calibrate:
 // the docs/design.md section 7 contract (JSON lines, --csv, exit codes, one-line
 // errors naming the file, no partial output files) end to end.
@@ -13,6 +14,8 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <utility>
+#include <tuple>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -337,6 +340,117 @@ TEST(SettingsCli, OneObjectPerAllowedSettingThenTheRecommendation) {
   const CliRun missing = run("settings --setup /nonexistent.yaml");
   EXPECT_EQ(missing.code, 2);
   EXPECT_NE(missing.err.find("/nonexistent.yaml"), std::string::npos);
+}
+
+// ---------------------------------------------------------------------------
+// Issue 15: ranges checked (NaN fails every one), bounded grids, and tare and
+// calibrate that refuse garbage unless --force.
+
+// One line on stderr, exit 2, nothing on stdout.
+void expect_usage_error(const std::string& args) {
+  const CliRun r = run(args);
+  EXPECT_EQ(r.code, 2) << args << ": " << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << ": " << r.err;
+  EXPECT_TRUE(r.out.empty()) << args << ": " << r.out.substr(0, 200);
+}
+
+TEST(RangesCli, NanInfAndOutOfRangeNumbersAreRefused) {
+  for (const char* v : {"nan", "inf", "1e308", "-400"}) expect_usage_error("field --setup " + kConfigI + " --phi-deg " + v + " --psi-deg 10");
+  for (const char* v : {"nan", "-inf", "1000"}) expect_usage_error("field --setup " + kConfigI + " --phi-deg 0 --psi-deg " + v);
+  expect_usage_error("sensitivity --setup " + kConfigI + " --noise-pct nan --samples 1 --quiet");
+  expect_usage_error("sensitivity --setup " + kConfigI + " --noise-pct 5,inf --samples 1 --quiet");
+  // Grids: an int overflow (1e-9) crashed, 1e-3 built 6e10 points first.
+  for (const char* step : {"1e-9", "1e-3", "nan"}) {
+    expect_usage_error("observability --setup " + kConfigI + " --phi-step-deg " + step);
+    expect_usage_error("observability --setup " + kConfigI + " --psi-step-deg " + step);
+  }
+  // Labels of 1e308 or psi 1000 are not shapes.
+  const std::string csv = temp_path("bad_labels.csv");
+  const ballchain::Setup setup = load_setup(kConfigI);
+  const FieldModel model(rig_model(setup));
+  for (const std::pair<double, double>& label : {std::pair<double, double>{1e308, 30.0}, {0.0, 1000.0}, {0.0, -1.0}}) {
+    write_field_csv(csv, {{0.0, 30.0, model.field_T(gamma_from_phi_psi(0.0, 30 * kDeg)), 0, std::nullopt},
+                          {label.first, label.second, model.field_T(gamma_from_phi_psi(0.0, 30 * kDeg)), 0, std::nullopt}},
+                    4);
+    expect_usage_error("estimate --setup " + kConfigI + " --data " + csv);
+    expect_usage_error("calibrate --setup " + kConfigI + " --data " + csv + " --out " + temp_path("never.yaml"));
+  }
+  std::remove(csv.c_str());
+}
+
+TEST(TareCli, RefusesAChainPresentOrSaturatedTareUnlessForced) {
+  const ballchain::Setup setup = load_setup(kConfigI);
+  const SimulatedRig rig(setup, RigErrorModel());
+  std::mt19937_64 rng(4);
+  const std::string csv = temp_path("present.csv"), out = temp_path("present.yaml");
+  for (int variant = 0; variant < 3; ++variant) {
+    std::vector<FieldSample> frames;
+    for (int i = 0; i < 40; ++i) {
+      // 0: the chain present and moving; 1: a 60 mT reading; 2: a 1e308 cell.
+      Eigen::VectorXd q = variant == 0 ? rig.frame(gamma_from_phi_psi(0.1 * i, 0.5 + 0.02 * i), rng) : rig.empty_frame(rng);
+      if (variant == 1 && i == 3) q[4] = 60e-3;
+      if (variant == 2 && i == 3) q[4] = 1e308;
+      frames.push_back({std::nullopt, std::nullopt, q, 0, std::nullopt});
+    }
+    write_field_csv(csv, frames, 4);
+    std::remove(out.c_str());
+    const CliRun refused = run("tare --setup " + kConfigI + " --data " + csv + " --out " + out);
+    EXPECT_EQ(refused.code, 1) << variant << ": " << refused.err;
+    EXPECT_NE(refused.err.find("not written"), std::string::npos) << refused.err;
+    EXPECT_FALSE(exists(out)) << variant;
+    const CliRun forced = run("tare --setup " + kConfigI + " --data " + csv + " --out " + out + " --force");
+    ASSERT_EQ(forced.code, 0) << variant << ": " << forced.err;
+    // A dropped reading never becomes the offset (1e308 gave 2e+306).
+    if (variant > 0) EXPECT_LT(load_setup(out).sensors[1].offset_T.cwiseAbs().maxCoeff(), 1e-3) << variant;
+  }
+  std::remove(csv.c_str());
+  std::remove(out.c_str());
+}
+
+TEST(CalibrateCli, RefusesAFitBeyondTheNoiseNamingTheWorstFrames) {
+  const Data d;
+  const std::string out = temp_path("garbage.yaml"), csv = temp_path("garbage.csv");
+  std::vector<FieldSample> rows = read_field_csv(d.calib_csv, 4);
+  // 1: one cell of 1e308 (a SIGSEGV once): dropped, the fit goes on.
+  std::vector<FieldSample> one_cell = rows;
+  one_cell[10].field_T[4] = 1e308;
+  write_field_csv(csv, one_cell, 4);
+  const CliRun dropped = run("calibrate --setup " + kConfigI + " --data " + csv + " --out " + out);
+  ASSERT_EQ(dropped.code, 0) << dropped.err;
+  EXPECT_EQ(lines(dropped.out).back()["saturated_readings"], 1);
+  std::remove(out.c_str());
+  // 2: random fields at the labels, and 3: labels shuffled.
+  std::mt19937_64 rng(8);
+  std::uniform_real_distribution<double> field(-400e-6, 400e-6);
+  std::vector<FieldSample> random = rows, shuffled = rows;
+  for (FieldSample& r : random) {
+    for (int i = 0; i < r.field_T.size(); ++i) r.field_T[i] = field(rng);
+  }
+  std::vector<std::pair<double, double>> labels;
+  for (const FieldSample& r : rows) labels.emplace_back(*r.phi_deg, *r.psi_deg);
+  std::shuffle(labels.begin(), labels.end(), rng);
+  for (std::size_t k = 0; k < shuffled.size(); ++k) std::tie(shuffled[k].phi_deg, shuffled[k].psi_deg) = labels[k];
+  // Random fields: refused either way (here the fit's moment went negative:
+  // exit 2; with a positive one the residual test below: exit 1).
+  write_field_csv(csv, random, 4);
+  const CliRun noise = run("calibrate --setup " + kConfigI + " --data " + csv + " --out " + out);
+  EXPECT_NE(noise.code, 0) << noise.err;
+  EXPECT_FALSE(exists(out));
+  for (const auto& garbage : {shuffled}) {
+    write_field_csv(csv, garbage, 4);
+    const CliRun refused = run("calibrate --setup " + kConfigI + " --data " + csv + " --out " + out);
+    EXPECT_EQ(refused.code, 1) << refused.err;
+    EXPECT_NE(refused.err.find("x the sensor noise"), std::string::npos) << refused.err;
+    EXPECT_EQ(std::count(refused.err.begin(), refused.err.end(), '\n'), 1 + 3 + 1) << refused.err;
+    EXPECT_NE(refused.err.find(csv + ": line "), std::string::npos) << refused.err;
+    EXPECT_TRUE(refused.out.empty());
+    EXPECT_FALSE(exists(out));
+    const CliRun forced = run("calibrate --setup " + kConfigI + " --data " + csv + " --out " + out + " --force");
+    EXPECT_EQ(forced.code, 0) << forced.err;
+    EXPECT_TRUE(exists(out));
+    std::remove(out.c_str());
+  }
+  std::remove(csv.c_str());
 }
 
 }  // namespace

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Calibration on synthetic rigs whose truth differs from the setup file:
 // weaker magnets, Earth's field plus board offsets, a base shifted by a few
 // millimetres and tilted by about a degree, MLX90393 noise and quantisation.
@@ -8,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <iostream>
 #include <limits>
@@ -482,6 +484,98 @@ TEST(RegionGains, OnAnIdentifiedModelFittedToTheNoiseTheyMakeHeldOutErrorWorse) 
   const GainsComparison many = compare_gains(40, 1);
   EXPECT_GT(many.with_gains_pct, many.identified_pct);
   EXPECT_GE(many.gains_worse, 7);
+}
+
+// ---------------------------------------------------------------------------
+// Issue 15: calibration that refuses garbage.
+
+TEST(Tare, DropsReadingsBeyondRangeAndWarnsWhenTheSpreadIsNotNoise) {
+  Rig r;
+  const SimulatedRig rig = r.build(RigErrorModel());
+  std::mt19937_64 rng(12);
+  std::vector<Eigen::VectorXd> empty;
+  for (int i = 0; i < 100; ++i) empty.push_back(rig.empty_frame(rng));
+  EXPECT_TRUE(tare_warnings(r.nominal, compute_tare(r.nominal, empty)).empty());
+  // One 1e308 cell and one 60 mT reading: dropped (not averaged into the
+  // offset), counted and warned about.
+  std::vector<Eigen::VectorXd> bad = empty;
+  bad[3][2] = 1e308;
+  bad[7][5] = 60e-3;
+  const TareResult t = compute_tare(r.nominal, bad);
+  EXPECT_EQ(t.saturated_readings, 2);
+  EXPECT_NEAR(t.offset_T[0][2], r.truth.sensors[0].offset_T[2], 3e-6);
+  EXPECT_NEAR(t.offset_T[1][2], r.truth.sensors[1].offset_T[2], 3e-6);
+  EXPECT_EQ(tare_warnings(r.nominal, t).size(), 1u);
+  // The chain still present (moving): spreads of tens of uT.
+  std::vector<Eigen::VectorXd> present;
+  for (int i = 0; i < 100; ++i) present.push_back(rig.frame(gamma_from_phi_psi(0.05 * i, 0.3 + 0.01 * i), rng));
+  const std::vector<std::string> w = tare_warnings(r.nominal, compute_tare(r.nominal, present));
+  ASSERT_FALSE(w.empty());
+  std::cout << w.size() << " warnings, first: " << w.front() << "\n";
+  EXPECT_NE(w.front().find("x the datasheet noise"), std::string::npos) << w.front();
+}
+
+TEST(Identify, TheResidualIsJudgedAgainstTheNoiseModel) {
+  Rig r = rig_with_sensor_errors();  // sensor poses off and not fitted: model error the fit leaves
+  const SimulatedRig rig = r.build(RigErrorModel());
+  std::mt19937_64 rng(77);
+  const ballchain::Setup tare = tared(r.nominal, rig, rng);
+  const std::vector<LabelledFrame> frames = grid_frames(rig, rng, 3);
+  const IdentifyResult good = identify_model(tare, frames);
+  std::cout << "good fit: " << good.residual_noise_ratio << "x the noise\n";
+  EXPECT_LT(good.residual_noise_ratio, 2.0);
+  EXPECT_GT(good.residual_noise_ratio, 0.8);
+  ASSERT_EQ(good.worst_frames.size(), 3u);
+  EXPECT_GE(good.worst_frames[0].noise_ratio, good.worst_frames[2].noise_ratio);
+
+  // Random fields at the labels.
+  std::vector<LabelledFrame> random = frames;
+  std::uniform_real_distribution<double> field(-400e-6, 400e-6);
+  for (LabelledFrame& f : random) {
+    for (int i = 0; i < f.field_T.size(); ++i) f.field_T[i] = field(rng);
+  }
+  const IdentifyResult garbage = identify_model(tare, random);
+  std::cout << "random fields: " << garbage.residual_noise_ratio << "x the noise, moment scale "
+            << garbage.parameters[0].value << "\n";
+  EXPECT_GT(garbage.residual_noise_ratio, kCalibrationResidualLimit);
+
+  // The labels shuffled between frames.
+  std::vector<LabelledFrame> shuffled = frames;
+  std::vector<Eigen::Vector2d> labels;
+  for (const LabelledFrame& f : frames) labels.push_back(f.gamma);
+  std::shuffle(labels.begin(), labels.end(), rng);
+  for (std::size_t k = 0; k < shuffled.size(); ++k) shuffled[k].gamma = labels[k];
+  const IdentifyResult wrong = identify_model(tare, shuffled);
+  std::cout << "shuffled labels: " << wrong.residual_noise_ratio << "x the noise, RMS " << wrong.rms_after_T * 1e6
+            << " uT\n";
+  EXPECT_GT(wrong.residual_noise_ratio, kCalibrationResidualLimit);
+
+  // One frame with a wrong label is the worst frame.
+  std::vector<LabelledFrame> one_bad = frames;
+  one_bad[40].gamma = gamma_from_phi_psi(2.0, 2.5);
+  const IdentifyResult named = identify_model(tare, one_bad);
+  ASSERT_FALSE(named.worst_frames.empty());
+  EXPECT_EQ(named.worst_frames[0].frame, 40);
+}
+
+TEST(Identify, ReadingsAtOrBeyondRangeAreDroppedNotFitted) {
+  Rig r;
+  const SimulatedRig rig = r.build(RigErrorModel());
+  std::mt19937_64 rng(78);
+  const ballchain::Setup tare = tared(r.nominal, rig, rng);
+  std::vector<LabelledFrame> frames = grid_frames(rig, rng, 4);
+  frames.resize(120);
+  const IdentifyResult clean = identify_model(tare, frames);
+  // 120 good rows plus one cell of 1e308 (a SIGSEGV once), and a 60 mT one.
+  frames.push_back(frames[5]);
+  frames.back().field_T[4] = 1e308;
+  frames.push_back(frames[6]);
+  frames.back().field_T[7] = 60e-3;
+  const IdentifyResult id = identify_model(tare, frames);
+  EXPECT_EQ(id.saturated_readings, 2);
+  EXPECT_NEAR(id.parameters[0].value, clean.parameters[0].value, 3 * clean.parameters[0].std);
+  EXPECT_LT(id.residual_noise_ratio, 2.0);
+  for (const IdentifiedParameter& p : id.parameters) EXPECT_TRUE(std::isfinite(p.value) && std::isfinite(p.std)) << p.name;
 }
 
 }  // namespace

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The simulated experiment: a perfect rig gives no error; on the default
 // error model (MLX90393 datasheet noise at the firmware's setting and
 // ~492 frames/s) the paper's method lands at the paper's measured level
@@ -46,8 +47,26 @@ TEST(Experiment, PerfectRigGivesNoErrorAndTheStreamHoldsAtEachFixture) {
   EXPECT_NEAR(r.planes[0].errors.per_frame.count, 21 * per_fixture, 21 * 2.0);
   EXPECT_NEAR(r.planes[1].errors.per_frame.count, 14 * per_fixture, 14 * 2.0);
   EXPECT_EQ(r.planes[0].errors.filtered.count, r.planes[0].errors.per_frame.count);
+  // The moves, from the options alone: 35 fixtures visited psi up on phi 0,
+  // down on phi 90, ...: 30 moves of 30 deg in psi and 4 of 90 deg in phi,
+  // each |delta| / move_speed_rad_s (above min_move_s): 7 pi s of frames.
+  const double move_s = (30 * (kPi / 6) + 4 * (kPi / 2)) / o.move_speed_rad_s;
+  const double hold_s = 35 * o.hold_s;
+  EXPECT_NEAR(r.frames_per_rig, (move_s + hold_s) / 2033e-6, 10.0);
   ASSERT_EQ(r.moves.size(), 2u);
-  EXPECT_GT(r.moves[0].errors.per_frame.count, 0);
+  for (std::size_t m = 0; m < r.moves.size(); ++m) {
+    const MoveResult& move = r.moves[m];
+    EXPECT_EQ(move.method, m == 0 ? "paper" : "ballchain");
+    EXPECT_NEAR(move.errors.per_frame.count, move_s / 2033e-6, 10.0) << move.method;
+    // Every frame is a hold at one plane's fixture or a move: nothing lost, nothing twice.
+    EXPECT_EQ(move.errors.per_frame.count + r.planes[2 * m].errors.per_frame.count +
+                  r.planes[2 * m + 1].errors.per_frame.count,
+              r.frames_per_rig)
+        << move.method;
+    EXPECT_EQ(move.errors.filtered.count, move.errors.per_frame.count);
+    // A perfect rig: the per-frame estimate is exact while moving too.
+    EXPECT_LT(move.errors.per_frame.max_m, 1e-6) << move.method;
+  }
   ASSERT_EQ(r.shapes.size(), 2u * 35u);
   EXPECT_EQ(r.shapes[0].true_ball_m.cols(), 10);
   EXPECT_EQ(r.shapes[0].filtered_ball_m.cols(), 10);
@@ -71,7 +90,23 @@ TEST(Experiment, DefaultErrorModelFilteredAndDominantSource) {
   ASSERT_EQ(r.dominant.size(), 4u);
   for (const DominantSource& d : r.dominant) {
     std::cout << "dominant " << d.method << " " << d.estimator << ": " << d.source << "\n";
-    EXPECT_FALSE(d.source.empty());
+    ASSERT_TRUE(d.estimator == "per_frame" || d.estimator == "filtered") << d.estimator;
+    // The source whose run alone has the largest mean tip error, found here
+    // from the per-source results.
+    std::string largest;
+    double largest_m = -1.0;
+    int runs = 0;
+    for (const SourceResult& s : r.sources) {
+      if (s.method != d.method) continue;
+      ++runs;
+      const double mean_m = d.estimator == "per_frame" ? s.errors.per_frame.mean_m : s.errors.filtered.mean_m;
+      if (mean_m > largest_m) {
+        largest_m = mean_m;
+        largest = s.source;
+      }
+    }
+    EXPECT_EQ(runs, static_cast<int>(RigErrorModel::source_names().size())) << d.method;
+    EXPECT_EQ(d.source, largest) << d.method << " " << d.estimator;
   }
   // Identification removes the base pose error the paper's method keeps;
   // the filter removes most of the noise.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Sensor noise from the MLX90393 datasheet at each sensor's settings, and
 // measured by the tare: the setup's per-sensor noise_T (read strictly,
 // written back), the rig's readings, the tare's estimate, the calibration's

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Observability chi = sigma_min / sigma_max of J over (phi, psi), against the
 // paper's statements for both setups (docs/design.md section 2), and chi against
 // an independent numeric-difference Jacobian.

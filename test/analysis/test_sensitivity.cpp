@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The paper's Monte Carlo (docs/design.md section 2) on Config I: 0 % noise gives
 // 0, the error does not depend on psi or phi, 5 % noise stays within 5 % of
 // L, and the error grows linearly with the noise level.
@@ -6,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iostream>
 
 #include "ballchain/analysis.hpp"
 #include "ballchain/setup.hpp"
@@ -85,6 +87,9 @@ TEST_F(PaperRun, ErrorScalesWithTheNoise) {
 }
 
 TEST(Sensitivity, PerChannelNoiseIsSmallerAndSeedsReproduce) {
+  // sigma_i = 5/3 % of |q_i| on each channel is at most 5/3 % of |q| (the
+  // field-norm reference) on every channel, and well below it on the weak
+  // ones: the same configurations, seed and samples give a smaller error.
   SensitivityOptions o;
   o.phi_deg = {90.0};
   o.psi_deg = {-120.0, 0.0, 60.0};
@@ -93,12 +98,21 @@ TEST(Sensitivity, PerChannelNoiseIsSmallerAndSeedsReproduce) {
   o.reference = NoiseReference::kChannel;
   const auto a = sensitivity_analysis(config_I(), o);
   const auto b = sensitivity_analysis(config_I(), o);
+  o.reference = NoiseReference::kFieldNorm;
+  const auto norm = sensitivity_analysis(config_I(), o);
   ASSERT_EQ(a.size(), 3u);
+  ASSERT_EQ(norm.size(), 3u);
   for (std::size_t i = 0; i < a.size(); ++i) {
+    std::cout << "psi " << a[i].psi_deg << ": per-channel mean / max " << a[i].mean_tip_error_pct << " / "
+              << a[i].max_tip_error_pct << " % of L, field-norm " << norm[i].mean_tip_error_pct << " / "
+              << norm[i].max_tip_error_pct << "\n";
     EXPECT_EQ(a[i].max_tip_error_pct, b[i].max_tip_error_pct);
-    EXPECT_LT(a[i].max_tip_error_pct, 5.0);
-    EXPECT_GT(a[i].max_tip_error_pct, 0.0);
+    EXPECT_EQ(a[i].mean_tip_error_pct, b[i].mean_tip_error_pct);
+    EXPECT_GT(a[i].mean_tip_error_pct, 0.0);
+    EXPECT_LT(a[i].mean_tip_error_pct, norm[i].mean_tip_error_pct) << "psi " << a[i].psi_deg;
+    EXPECT_LT(a[i].max_tip_error_pct, norm[i].max_tip_error_pct) << "psi " << a[i].psi_deg;
   }
+  o.reference = NoiseReference::kChannel;
   o.seed = 2;
   EXPECT_NE(sensitivity_analysis(config_I(), o)[0].max_tip_error_pct, a[0].max_tip_error_pct);
 }

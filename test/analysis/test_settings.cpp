@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // predict_settings: every (OSR, DIG_FILT) the MLX90393 allows at HALLCONF
 // 0xC, its frame rate and the tip error of simulated runs, per frame and
 // filtered. References: the datasheet's conversion-time formula and noise

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // libFuzzer target: the wire decoder (ballchain_wire.c) and the host's
 // FrameStream on arbitrary bytes. Invariants checked on every input:
 // no crash or sanitizer report; a reported frame fits the buffer; counters

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # Installs ballchain from BUILD_DIR into a private prefix, then builds and
 # runs an outside project against every installed component (CMake package
 # and pkg-config files) and the README's library example, extracted from
@@ -54,7 +55,11 @@ if(PKG_CONFIG AND CXX_COMPILER)
   separate_arguments(flags UNIX_COMMAND "${flags}")
   run("pkg-config build" ${CXX_COMPILER} -std=c++17 -O1 ${WORK_DIR}/readme_snippet.cpp -o ${WORK_DIR}/readme_pc ${flags})
   run("pkg-config example" ${WORK_DIR}/readme_pc)
-  foreach(pc model setup simulation calibration analysis core wire io)
+  set(pcs model setup simulation calibration analysis core wire io)
+  if(WITH_LCM)
+    list(APPEND pcs lcm server)
+  endif()
+  foreach(pc ${pcs})
     run("pkg-config ballchain-${pc}" ${PKG_CONFIG} --exists --print-errors ballchain-${pc})
   endforeach()
 endif()

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # Host I/O (ballchain::io): frame stream against the golden frames and
 # hand-computed fields, serial port on real ptys.
 if(NOT TARGET ballchain_io)

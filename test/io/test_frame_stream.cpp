@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // FrameStream: golden frames decoded to the fields docs/protocol.md states,
 // saturated samples refused, statistics for garbage, bad CRCs, sequence gaps,
 // wraps and board resets; BoardClock's mapping.
@@ -272,6 +273,52 @@ TEST(FrameStream, SequenceGapsWrapsAndBoardResets) {
   feed(s, data_frame(1000, 0));
   EXPECT_EQ(s.stats().frames_dropped, 3u);
   EXPECT_EQ(s.stats().frames_ok, 8u);
+}
+
+TEST(FrameStream, AHugeOrBackwardSequenceJumpIsABoardResetNotLostFrames) {
+  // One frame with seq + 0x7FFFFFFE added 2^31 to frames_dropped, and the
+  // return to the old sequence did it again.
+  FrameStream s;
+  feed(s, data_frame(100, 0));
+  feed(s, data_frame(100 + 0x7FFFFFFEu, 0));
+  EXPECT_EQ(s.stats().frames_dropped, 0u);
+  EXPECT_EQ(s.stats().board_resets, 1u);
+  feed(s, data_frame(101, 0));
+  EXPECT_EQ(s.stats().frames_dropped, 0u);
+  EXPECT_EQ(s.stats().board_resets, 2u);
+  // Up to kMaxSequenceGap ahead is lost frames; one more is a reset.
+  feed(s, data_frame(101 + 1 + ballchain::io::kMaxSequenceGap, 0));
+  EXPECT_EQ(s.stats().frames_dropped, ballchain::io::kMaxSequenceGap);
+  EXPECT_EQ(s.stats().board_resets, 2u);
+  const std::uint32_t last = 101 + 1 + ballchain::io::kMaxSequenceGap;
+  feed(s, data_frame(last + 2 + ballchain::io::kMaxSequenceGap, 0));
+  EXPECT_EQ(s.stats().frames_dropped, ballchain::io::kMaxSequenceGap);
+  EXPECT_EQ(s.stats().board_resets, 3u);
+  EXPECT_EQ(s.stats().frames_ok, 5u);
+}
+
+// A frame of `type` around `payload`, CRC and all.
+Bytes frame_of(std::uint8_t type, const Bytes& payload) {
+  std::uint8_t frame[BALLCHAIN_WIRE_MAX_FRAME];
+  const std::size_t n = ballchain_wire_encode(type, payload.data(), payload.size(), frame, sizeof frame);
+  return Bytes(frame, frame + n);
+}
+
+TEST(FrameStream, MalformedAndUnknownFramesAreCounted) {
+  FrameStream s;
+  // DATA saying n = 255 sensors (byte 8 of the payload, after seq and the
+  // board time) in the size of a frame of 4.
+  Bytes payload(BALLCHAIN_WIRE_DATA_SIZE(4), 0);
+  payload[8] = 255;
+  EXPECT_EQ(feed(s, frame_of(BALLCHAIN_WIRE_TYPE_DATA, payload)), std::vector<StreamEvent>{StreamEvent::kMalformed});
+  EXPECT_EQ(feed(s, frame_of(BALLCHAIN_WIRE_TYPE_INFO, Bytes(3, 1))), std::vector<StreamEvent>{StreamEvent::kMalformed});
+  EXPECT_EQ(feed(s, frame_of(BALLCHAIN_WIRE_TYPE_ERROR, Bytes(1, 1))), std::vector<StreamEvent>{StreamEvent::kMalformed});
+  EXPECT_EQ(feed(s, frame_of(0x7E, Bytes(5, 2))), std::vector<StreamEvent>{StreamEvent::kOther});
+  EXPECT_EQ(feed(s, frame_of(0x7E, Bytes())), std::vector<StreamEvent>{StreamEvent::kOther});
+  EXPECT_EQ(s.stats().frames_malformed, 3u);
+  EXPECT_EQ(s.stats().other_frames, 2u);
+  EXPECT_EQ(s.stats().frames_ok, 0u);
+  EXPECT_EQ(s.stats().bytes_discarded, 0u);  // good frames, all of them
 }
 
 TEST(FrameStream, BoardClockIsUnwrappedAcrossItsWrap) {

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // SerialPort on real ptys: raw 8N1 (every byte value passes unchanged),
 // timeouts, hangup detection, busy/missing/not-a-tty errors.
 #include <gtest/gtest.h>

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # ballchain_server and ballchain_sim, end to end over real ptys and LCM.
 # Cross-process tests use udpm on loopback inside a private network
 # namespace (netns_run.sh), so they need no multicast route on the machine

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Decodes live ballchain channels the way lcm-spy does: lcm.spy.LCMTypeDatabase
 // scans the class path (our jar), maps each message's fingerprint to its
 // class, and the class decodes the bytes. Exits 0 once RAW, SHAPE, STATUS and

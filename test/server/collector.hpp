@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Subscribes to one prefix's channels and keeps what arrives.
 #include <lcm/lcm-cpp.hpp>

@@ -1,4 +1,5 @@
 #!/usr/bin/env bash
+# SPDX-License-Identifier: BSD-3-Clause
 # ctest lcm_spy_decodes_the_channels: ballchain_sim + ballchain_server publish;
 # SpyTypesCheck.java decodes every channel through lcm-spy's type database
 # and our jar (and checks protocol 2's fields); scripts/print_shapes.py

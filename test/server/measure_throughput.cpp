@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // measure_throughput: ballchain_sim -> pty -> ballchain_server -> LCM -> here,
 // at each rate for a few seconds; prints one line per rate: frames, drops,
 // skipped estimates, server latency (frame arrival -> publish) p50/p99/max

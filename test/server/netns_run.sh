@@ -1,4 +1,5 @@
 #!/bin/sh
+# SPDX-License-Identifier: BSD-3-Clause
 # Runs a test program where LCM's udpm works without touching the host's
 # network: in a private network namespace with loopback up and multicast
 # routed on it (needs root or unprivileged user namespaces). Elsewhere it

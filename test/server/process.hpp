@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Child processes for the end-to-end tests: fork/exec with stdout on a pipe
 // (read line by line) and stderr to a file.

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // FrameRing: the queue between the reader and the worker thread.
 #include <gtest/gtest.h>
 

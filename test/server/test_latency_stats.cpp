@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // LatencyStats: the run's quantiles from the histogram, the window since the
 // previous report, and record() racing snapshot()/take_window() (built with
 // -fsanitize=thread this proves the lock; see docs/host.md).

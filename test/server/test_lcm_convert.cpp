@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // LCM adapters, in process over memq://: a decoded frame and an estimate go
 // through encode, the provider and decode with every field intact.
 #include <gtest/gtest.h>

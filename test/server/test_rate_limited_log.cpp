@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // RateLimitedLog and the log sink: lines go to the sink the embedding
 // program sets, one per kind per interval, then how many were suppressed.
 #include <gtest/gtest.h>
@@ -28,6 +29,24 @@ TEST(RateLimitedLog, OneLinePerKindPerIntervalThenTheSuppressedCount) {
   log.line("always");
   log.line("always");
   EXPECT_EQ(lines.size(), 5u);
+}
+
+TEST(RateLimitedLog, AFloodOfDistinctKindsIsAFewLinesAndBoundedMemory) {
+  // 2,048 ERROR frames of distinct (address, code) gave 2,048 lines, and a
+  // soak of random ones grew the key map without bound.
+  std::vector<std::string> lines;
+  RateLimitedLog log([&](std::string_view l) { lines.emplace_back(l); });
+  for (int i = 0; i < 2048; ++i) log.print("board-error-" + std::to_string(i), "error " + std::to_string(i));
+  EXPECT_EQ(lines.size(), static_cast<std::size_t>(RateLimitedLog::kBurst));
+  EXPECT_LE(log.kinds(), RateLimitedLog::kMaxKinds + 1);
+  // After a second the bucket lets one through, saying what it held back.
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  log.print("new-kind", "new kind");
+  ASSERT_EQ(lines.size(), static_cast<std::size_t>(RateLimitedLog::kBurst) + 1);
+  EXPECT_EQ(lines.back(), "new kind [2038 lines held back by the log's rate limit]");
+  // line() is never limited.
+  for (int i = 0; i < 50; ++i) log.line("always");
+  EXPECT_EQ(lines.size(), static_cast<std::size_t>(RateLimitedLog::kBurst) + 51);
 }
 
 TEST(RateLimitedLog, AnEmptySinkFallsBackToStderr) {

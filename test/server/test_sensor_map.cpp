@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // SensorMap: frame sensors -> setup sensors, their channels, statuses and
 // the frame's measurement time.
 #include <gtest/gtest.h>

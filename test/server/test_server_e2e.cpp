@@ -1,12 +1,18 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // End to end over real ptys: ballchain_sim -> ballchain_server -> LCM -> this
 // test, in processes, with udpm on loopback (run inside a private network
 // namespace by netns_run.sh). Each test has its own port and prefix.
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
 #include <signal.h>
+#include <stdlib.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstring>
+#include <fstream>
+#include <sys/stat.h>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -17,6 +23,7 @@
 
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
+#include "ballchain/wire.h"
 #include "collector.hpp"
 #include "process.hpp"
 
@@ -473,6 +480,21 @@ TEST_F(ServerE2E, NonexistentDeviceIsOneClearLineAndExitCode1) {
   EXPECT_NE(err.find(dir_ + "/ttyNONE: no such device"), std::string::npos) << err;
 }
 
+/// A four-sensor raw_field_t of the model at `gamma`, seq `i`, 2 ms apart.
+ballchain::raw_field_t raw_at(const ballchain::FieldModel& model, const Eigen::Vector2d& gamma, int i) {
+  const Eigen::VectorXd q = model.field_T(gamma);
+  ballchain::raw_field_t raw;
+  raw.utime = 1000000 + 2000 * i;
+  raw.board_utime = 2000 * i;
+  raw.seq = i;
+  raw.num_sensors = 4;
+  raw.field_T.assign(4, std::vector<double>(3));
+  raw.sensor_status.assign(4, 0);
+  raw.sample_utime.assign(4, raw.board_utime - 100);
+  for (int k = 0; k < 12; ++k) raw.field_T[k / 3][k % 3] = q[k];
+  return raw;
+}
+
 TEST_F(ServerE2E, BadUsageAndBadSetupExitWith2) {
   Process no_device({BALLCHAIN_SERVER_EXE, "--setup", kSetup}, dir_ + "/a.err");
   EXPECT_EQ(no_device.wait(5000), 2);
@@ -494,20 +516,13 @@ std::vector<Eigen::Vector3d> write_raw_log(const std::string& log_path, const st
   std::normal_distribution<double> noise(0, 1e-6);
   for (int i = 0; i < 300; ++i) {
     const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.01 * i, 0.5 + 0.003 * i);
-    const Eigen::VectorXd q = model.field_T(gamma);
     tips.push_back(model.tip_m(gamma));
-    ballchain::raw_field_t raw;
-    raw.utime = 1000000 + 2000 * i;
-    raw.board_utime = 2000 * i;
-    raw.seq = i;
-    raw.num_sensors = 4;
-    raw.field_T.assign(4, std::vector<double>(3));
-    raw.sensor_status.assign(4, 0);
+    ballchain::raw_field_t raw = raw_at(model, gamma, i);
     // Conversions end 400, 300, 200, 100 us before the frame closes; the
     // host received it 0 us (frame 0) or up to 700 us later.
     raw.utime += (i * 37) % 700;
     raw.sample_utime = {raw.board_utime - 400, raw.board_utime - 300, raw.board_utime - 200, raw.board_utime - 100};
-    for (int k = 0; k < 12; ++k) raw.field_T[k / 3][k % 3] = q[k] + noise(rng);
+    for (int k = 0; k < 12; ++k) raw.field_T[k / 3][k % 3] += noise(rng);
     if (i % 10 == 5) {  // sensor 0 saturated: dropped from the estimate and from the mean time
       raw.sensor_status[0] = 6;
       for (int a = 0; a < 3; ++a) raw.field_T[0][a] = std::numeric_limits<double>::quiet_NaN();
@@ -697,6 +712,298 @@ TEST_F(ServerE2E, LcmInputOnTheServersOwnOutputIsBadUsage) {
   Process both({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--lcm-input", "BALLCHAIN_RAW", "--device", "/dev/null"},
                dir_ + "/b.err");
   EXPECT_EQ(both.wait(5000), 2);
+}
+
+
+// --- Hostile input (issue 15) ---------------------------------------------
+
+/// `text` in a file of the test's folder; returns its path.
+std::string write_text(const std::string& dir, const std::string& name, const std::string& text) {
+  const std::string path = dir + "/" + name;
+  std::ofstream(path, std::ios::binary) << text;
+  return path;
+}
+
+// A key that is a list aborted both programs on an uncaught
+// YAML::TypedBadConversion; 2^31 - 1 balls on bad_alloc; /dev/zero was read
+// without bound.
+TEST_F(ServerE2E, HostileSetupsAreOneLineAndExitCode2ForTheServerAndTheSim) {
+  const std::string good = ballchain::test::read_file(kSetup);
+  std::string huge = good;
+  const std::size_t at = huge.find("num_balls: 10");
+  ASSERT_NE(at, std::string::npos);
+  huge.replace(at, 13, "num_balls: 2147483647");
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {write_text(dir_, "key.yaml", "? [a, b]\n: 3\n" + good), "a key that is not a plain name"},
+      {write_text(dir_, "huge.yaml", huge), "chain.num_balls: at most 128 balls"},
+      {"/dev/zero", "not a regular file"},
+      {dir_, "not a regular file (a folder)"},
+  };
+  for (const auto& [path, what] : cases) {
+    for (const char* exe : {BALLCHAIN_SERVER_EXE, BALLCHAIN_SIM_EXE}) {
+      const bool server = std::string(exe) == BALLCHAIN_SERVER_EXE;
+      Process p({exe, "--setup", path, server ? "--device" : "--no-truth", server ? "/dev/null" : "--no-truth"},
+                dir_ + "/p.err");
+      EXPECT_EQ(p.wait(10000), 2) << exe << " " << path;
+      const std::string err = ballchain::test::read_file(dir_ + "/p.err");
+      EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << exe << ": " << err;
+      EXPECT_NE(err.find(path + ": "), std::string::npos) << exe << ": " << err;
+      EXPECT_NE(err.find(what), std::string::npos) << exe << ": " << err;
+      EXPECT_EQ(err.find("Logging before InitGoogleLogging"), std::string::npos) << err;
+    }
+  }
+}
+
+// --link replaced an existing file with a symlink and deleted it at exit.
+TEST_F(ServerE2E, SimLinkNeverReplacesOrRemovesWhatItDidNotMake) {
+  const std::string file = write_text(dir_, "precious", "keep me");
+  const std::string elsewhere = dir_ + "/to_elsewhere";
+  ASSERT_EQ(::symlink(file.c_str(), elsewhere.c_str()), 0);
+  for (const std::string& taken : {file, elsewhere, dir_}) {
+    Process sim({BALLCHAIN_SIM_EXE, "--setup", kSetup, "--no-truth", "--duration-s", "0.2", "--link", taken},
+                dir_ + "/sim.err");
+    EXPECT_EQ(sim.wait(5000), 2) << taken;
+    const std::string err = sim_stderr();
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    EXPECT_NE(err.find("--link " + taken + ": exists and is not a link to a pty"), std::string::npos) << err;
+  }
+  EXPECT_EQ(ballchain::test::read_file(file), "keep me");
+  char target[256] = {};
+  ASSERT_GT(::readlink(elsewhere.c_str(), target, sizeof target - 1), 0);
+  EXPECT_EQ(std::string(target), file);
+  // A stale link to a pty (an earlier run killed) is replaced, and the link
+  // this run made is removed at exit.
+  const std::string stale = dir_ + "/stale";
+  ASSERT_EQ(::symlink("/dev/pts/99999", stale.c_str()), 0);
+  Process sim({BALLCHAIN_SIM_EXE, "--setup", kSetup, "--no-truth", "--duration-s", "0.3", "--link", stale},
+              dir_ + "/sim.err");
+  const std::string line = sim.read_line(5000);
+  ASSERT_EQ(line.rfind("pty: /dev/pts/", 0), 0u) << line << sim_stderr();
+  char made[256] = {};
+  ASSERT_GT(::readlink(stale.c_str(), made, sizeof made - 1), 0);
+  EXPECT_EQ(std::string(made), line.substr(5));
+  EXPECT_EQ(sim.wait(5000), 0) << sim_stderr();
+  struct stat st {};
+  EXPECT_NE(::lstat(stale.c_str(), &st), 0) << "the link it made is left behind";
+  // The link it made, replaced meanwhile by a file: the file stays.
+  const std::string swapped = dir_ + "/swapped";
+  Process sim2({BALLCHAIN_SIM_EXE, "--setup", kSetup, "--no-truth", "--duration-s", "0.5", "--link", swapped},
+               dir_ + "/sim.err");
+  ASSERT_EQ(sim2.read_line(5000).rfind("pty: ", 0), 0u) << sim_stderr();
+  ASSERT_EQ(::unlink(swapped.c_str()), 0);
+  write_text(dir_, "swapped", "not the sim's");
+  EXPECT_EQ(sim2.wait(5000), 0) << sim_stderr();
+  EXPECT_EQ(ballchain::test::read_file(swapped), "not the sim's");
+}
+
+/// One lcm-logger event of `raw` on BALLCHAIN_RAW.
+/// `negative_count`: num_sensors -1 on the wire (an encoder cannot size
+/// that; patched after the fingerprint, utime, board_utime and seq).
+void write_event(::lcm::LogFile& log, ballchain::raw_field_t& raw, std::int64_t timestamp, std::int64_t n,
+                 bool negative_count = false) {
+  std::vector<std::uint8_t> buf(static_cast<std::size_t>(raw.getEncodedSize()));
+  ASSERT_GT(raw.encode(buf.data(), 0, static_cast<int>(buf.size())), 0);
+  if (negative_count) {
+    ASSERT_EQ(buf[28], 0);
+    buf[28] = 0xFF;
+  }
+  ::lcm::LogEvent ev;
+  ev.eventnum = n;
+  ev.timestamp = timestamp;
+  ev.channel = "BALLCHAIN_RAW";
+  ev.datalen = static_cast<std::int32_t>(buf.size());
+  ev.data = buf.data();
+  ASSERT_EQ(log.writeEvent(&ev), 0);
+}
+
+// A raw event with num_sensors -1 ended the replay (rc 2); a sample with
+// status 3 and finite fields was used in replay (live, it is NaN).
+TEST_F(ServerE2E, ReplaySkipsAndCountsMalformedEventsAndNeverUsesAFlaggedSample) {
+  const ballchain::Setup setup = ballchain::load_setup(kSetup);
+  const ballchain::FieldModel model(rig_model(setup));
+  const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.3, 0.8);
+  const std::string log_path = dir_ + "/raw.lcmlog";
+  {
+    ::lcm::LogFile log(log_path, "w");
+    ASSERT_TRUE(log.good());
+    for (int i = 0; i < 20; ++i) {
+      ballchain::raw_field_t raw = raw_at(model, gamma, i);
+      const bool broken = i == 7;  // num_sensors -1: the decoder would resize to SIZE_MAX
+      if (broken) {
+        raw.num_sensors = 0;
+        raw.field_T.clear();
+        raw.sensor_status.clear();
+        raw.sample_utime.clear();
+      }
+      if (i == 9) {  // 9 sensors: more than a frame carries
+        raw.num_sensors = 9;
+        raw.field_T.assign(9, std::vector<double>(3, 1e-5));
+        raw.sensor_status.assign(9, 0);
+        raw.sample_utime.assign(9, raw.board_utime);
+      }
+      if (i == 12) {  // sensor 1 flagged as a device error, with a "reading" of 1 T
+        raw.sensor_status[1] = 3;
+        for (int a = 0; a < 3; ++a) raw.field_T[1][a] = 1.0;
+      }
+      write_event(log, raw, raw.utime, i, broken);
+    }
+  }
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", log_path, "--estimator", "frame",
+                  "--lcm-url", url_, "--channel-prefix", prefix_}, dir_ + "/server.err");
+  receive(lcm, c, 18);
+  EXPECT_EQ(server.wait(10000), 0) << server_stderr();
+  const std::string err = server_stderr();
+  EXPECT_NE(err.find("2 malformed BALLCHAIN_RAW events skipped"), std::string::npos) << err;
+  EXPECT_NE(err.find("replayed 18 frames"), std::string::npos) << err;
+  ASSERT_EQ(c.shapes.size(), 18u) << err;
+  const Eigen::Vector3d truth = model.tip_m(gamma);
+  for (const auto& shape : c.shapes) {
+    const Eigen::Vector3d tip(shape.msg.tip_m[0], shape.msg.tip_m[1], shape.msg.tip_m[2]);
+    EXPECT_LT((tip - truth).norm(), 1e-3) << "frame " << shape.msg.seq << " used the flagged sample";
+  }
+  ballchain::test::spin(lcm, 0.2);
+  ASSERT_FALSE(c.status.empty());
+  EXPECT_EQ(c.status.back().frames_malformed, 2);
+  EXPECT_EQ(c.status.back().frames_ok, 18);
+}
+
+// A 10^15 us jump in the log's times made the replay sleep for 30 years,
+// deaf to SIGINT.
+TEST_F(ServerE2E, ReplayPacingNeverHangsAndAlwaysHonoursSigint) {
+  const ballchain::Setup setup = ballchain::load_setup(kSetup);
+  const ballchain::FieldModel model(rig_model(setup));
+  const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.3, 0.8);
+  const std::string jump_log = dir_ + "/jump.lcmlog", slow_log = dir_ + "/slow.lcmlog";
+  {
+    ::lcm::LogFile jump(jump_log, "w"), slow(slow_log, "w");
+    ASSERT_TRUE(jump.good() && slow.good());
+    for (int i = 0; i < 20; ++i) {
+      ballchain::raw_field_t raw = raw_at(model, gamma, i);
+      write_event(jump, raw, raw.utime + (i >= 10 ? 1000000000000000 : 0), i);
+      write_event(slow, raw, 1000000 * static_cast<std::int64_t>(i), i);  // one a second
+    }
+  }
+  const auto start = std::chrono::steady_clock::now();
+  Process jump({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", jump_log, "--lcm-url", url_,
+                "--channel-prefix", prefix_}, dir_ + "/server.err");
+  EXPECT_EQ(jump.wait(5000), 0) << server_stderr();
+  EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(3));
+  EXPECT_NE(server_stderr().find("replayed 20 frames"), std::string::npos) << server_stderr();
+  // Paced at one frame a second: SIGINT in the middle ends it at once.
+  Process slow({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", slow_log, "--lcm-url", url_,
+                "--channel-prefix", prefix_}, dir_ + "/slow.err");
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  const auto sent = std::chrono::steady_clock::now();
+  slow.signal(SIGINT);
+  EXPECT_EQ(slow.wait(5000), 0) << ballchain::test::read_file(dir_ + "/slow.err");
+  EXPECT_LT(std::chrono::steady_clock::now() - sent, std::chrono::milliseconds(500));
+}
+
+// 100 kB of random bytes "replayed 0 frames" with rc 0.
+TEST_F(ServerE2E, AFileThatIsNotAnLcmLogIsSaidSoWithExitCode1) {
+  std::string bytes(100000, '\0');
+  std::mt19937 rng(15);
+  for (char& b : bytes) b = static_cast<char>(rng());
+  const std::string path = write_text(dir_, "random.lcmlog", bytes);
+  Process server({BALLCHAIN_SERVER_EXE, "--setup", kSetup, "--replay", path, "--replay-speed", "0", "--lcm-url",
+                  url_, "--channel-prefix", prefix_}, dir_ + "/server.err");
+  EXPECT_EQ(server.wait(10000), 1);
+  const std::string err = server_stderr();
+  EXPECT_NE(err.find(path + ": not an lcm log"), std::string::npos) << err;
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+}
+
+
+/// A frame of `type` around `payload`, as the board would send it.
+std::string wire_frame(std::uint8_t type, const std::vector<std::uint8_t>& payload) {
+  std::uint8_t frame[BALLCHAIN_WIRE_MAX_FRAME];
+  const std::size_t n = ballchain_wire_encode(type, payload.data(), payload.size(), frame, sizeof frame);
+  return std::string(reinterpret_cast<const char*>(frame), n);
+}
+
+std::string data_frame(std::uint32_t seq) {
+  ballchain_wire_data_t d{};
+  d.seq = seq;
+  d.board_utime = 2000u * seq;
+  d.num_sensors = 4;
+  for (int j = 0; j < 4; ++j) {
+    d.sensors[j].address = static_cast<std::uint8_t>(0x0C + j);
+    d.sensors[j].gain_sel = 7;
+    d.sensors[j].hallconf = 0xC;
+    d.sensors[j].raw_x = 100;
+    d.sensors[j].dig_filt = 2;
+    d.sensors[j].sample_utime = d.board_utime - 100;
+  }
+  std::vector<std::uint8_t> payload(BALLCHAIN_WIRE_MAX_PAYLOAD);
+  payload.resize(ballchain_wire_pack_data(&d, payload.data(), payload.size()));
+  return wire_frame(BALLCHAIN_WIRE_TYPE_DATA, payload);
+}
+
+std::string error_frame(std::uint8_t address, std::uint8_t code) {
+  ballchain_wire_error_t e{};
+  e.address = address;
+  e.code = code;
+  std::vector<std::uint8_t> payload(BALLCHAIN_WIRE_MAX_PAYLOAD);
+  payload.resize(ballchain_wire_pack_error(&e, payload.data(), payload.size()));
+  return wire_frame(BALLCHAIN_WIRE_TYPE_ERROR, payload);
+}
+
+// Counters that misled: one frame with seq + 0x7FFFFFFE added 2^31 to
+// frames_dropped (and the return as much again); malformed, unknown, INFO and
+// ERROR frames were counted nowhere; ERROR frames for addresses the setup
+// lacks were not protocol errors; 2,048 ERROR frames gave 2,048 lines.
+TEST_F(ServerE2E, CountersSayWhatTheBoardSentAndAFloodIsAFewLines) {
+  const int master = ::posix_openpt(O_RDWR | O_NOCTTY);
+  ASSERT_GE(master, 0);
+  ASSERT_EQ(::grantpt(master), 0);
+  ASSERT_EQ(::unlockpt(master), 0);
+  ASSERT_EQ(::symlink(::ptsname(master), device_.c_str()), 0);
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  auto server = start_server({"--status-period-s", "0.25"});
+  ballchain::test::spin(lcm, 0.5);  // the server opens the pty
+  std::string stream;
+  for (std::uint32_t seq = 0; seq < 10; ++seq) stream += data_frame(seq);
+  stream += data_frame(9 + 0x7FFFFFFEu);  // one corrupt sequence number
+  for (std::uint32_t seq = 10; seq < 20; ++seq) stream += data_frame(seq);
+  std::vector<std::uint8_t> bad(BALLCHAIN_WIRE_DATA_SIZE(4), 0);
+  bad[8] = 255;  // n = 255 sensors
+  stream += wire_frame(BALLCHAIN_WIRE_TYPE_DATA, bad);
+  stream += wire_frame(0x7E, {1, 2, 3});  // a type this host does not know
+  std::mt19937 rng(2048);
+  int unknown_address = 0;
+  for (int i = 0; i < 2048; ++i) {
+    const std::uint8_t address = static_cast<std::uint8_t>(1 + rng() % 127);
+    unknown_address += address < 0x0C || address > 0x0F;
+    stream += error_frame(address, static_cast<std::uint8_t>(1 + rng() % 200));
+  }
+  for (std::size_t off = 0; off < stream.size();) {
+    const ssize_t n = ::write(master, stream.data() + off, std::min<std::size_t>(4096, stream.size() - off));
+    ASSERT_GT(n, 0);
+    off += static_cast<std::size_t>(n);
+    ballchain::test::spin(lcm, 0.005);
+  }
+  ballchain::test::spin(lcm, 1.0);
+  server->signal(SIGINT);
+  EXPECT_EQ(server->wait(5000), 0) << server_stderr();
+  ballchain::test::spin(lcm, 0.2);
+  ::close(master);
+  ASSERT_FALSE(c.status.empty());
+  const ballchain::status_t& st = c.status.back();
+  EXPECT_EQ(st.frames_ok, 21);
+  EXPECT_EQ(st.frames_dropped, 0);
+  EXPECT_EQ(st.board_resets, 2);
+  EXPECT_EQ(st.frames_malformed, 1);
+  EXPECT_EQ(st.frames_unknown, 1);
+  EXPECT_EQ(st.error_frames, 2048);
+  EXPECT_EQ(st.protocol_errors, unknown_address);
+  const std::string err = server_stderr();
+  EXPECT_LT(std::count(err.begin(), err.end(), '\n'), 30) << err;
+  EXPECT_NE(err.find("board_resets 2"), std::string::npos) << err;
 }
 
 }  // namespace

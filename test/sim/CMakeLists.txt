@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # Tests of the MLX90393 driver (host, fake bus) and of the firmware running
 # in simavr (label simavr).
 if(TARGET ballchain_sim_mlx)

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // BoardRig: the real firmware ELF in simavr (SimavrBoard, real I2C bus
 // timing) with simulated MLX90393s fed by ballchain's forward model

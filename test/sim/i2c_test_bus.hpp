@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // TimedBus: drives one Mlx90393Model as a 400 kHz I2C master does, with the
 // bus time of every condition and byte: START 1 bit, each address or data

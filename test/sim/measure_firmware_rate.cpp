@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // measure_firmware_rate: the firmware ELF in simavr with real I2C bus timing
 // and datasheet-timed MLX90393 models (test/sim/board_rig.hpp), per
 // scenario: DATA frames/s, valid samples/s of each sensor, I2C bus

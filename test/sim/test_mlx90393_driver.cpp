@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The firmware's MLX90393 driver compiled for the host against a fake I2C
 // bus. The bus records every transaction (checked against the datasheet's
 // command bytes) and forwards it to the simulated sensor with 400 kHz bus

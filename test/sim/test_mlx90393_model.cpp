@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The simulated MLX90393 against the datasheet's numbers: the whole
 // measurement sequence (T_STBY + T_ACTIVE + m * T_CONVM [+ T_CONVT] +
 // T_CONV_END), single and burst mode, data-ready, saturation per RES and the

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Scenario tests of the real firmware ELF in simavr with real I2C bus timing
 // (SimavrBoard) and four simulated MLX90393 that follow the datasheet's
 // timing (Mlx90393Model): fields from ballchain's forward model

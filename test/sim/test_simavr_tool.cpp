@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // ballchain_simavr_board as a user runs it: first stdout line `pty: PATH`,
 // the pty carries valid frames (DATA with continuous seq, >= 95 % of the
 // samples OK, the rest at most NO_SAMPLE) at the firmware's rate. The rate is measured on the frames' own clock

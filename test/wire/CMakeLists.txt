@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: BSD-3-Clause
 # Host tests of the wire protocol (ballchain::wire) against golden frames
 # written independently by test/data/wire/make_golden.py.
 if(NOT TARGET ballchain_wire)

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // The setup file's settings rule (ballchain::core, which does not link the
 // wire library) and the wire protocol's ballchain_wire_settings_allowed()
 // agree over every combination: a setup that loads is one the board accepts,

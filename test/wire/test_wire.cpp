@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Tests of the board/host wire protocol (ballchain::wire).
 //
 // Expectations are independent of the C code: golden frames are written by

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 /* Compiled with -std=c99 -Wall -Wextra -Wpedantic -Werror: the wire header
  * is plain C99, protocol 2's additions included. */
 #include "ballchain/wire.h"

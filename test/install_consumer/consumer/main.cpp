@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // An outside project: one call into every installed component, each checked.
 #include <ballchain/analysis.hpp>
 #include <ballchain/calib_files.hpp>

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // TwiBus: see twi_bus.h. The interrupt handler owns the transaction from
 // START to STOP; the caller only starts it and waits for `done`.
 #include "twi_bus.h"

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // TwiBus: mlx90393::I2cBus on the ATmega328P's TWI, interrupt-driven, with
 // the waiting done by the caller (board only).
 //

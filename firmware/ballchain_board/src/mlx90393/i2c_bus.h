@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // I2cBus: the few bus operations the MLX90393 driver needs, so the same
 // driver runs on the board (Arduino Wire, see src/board/wire_i2c_bus.h) and on
 // the host against a fake bus (test/sim/test_mlx90393_driver.cpp).

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // MLX90393 driver: see mlx90393.h.
 #include "mlx90393.h"
 

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 // Driver for one Melexis MLX90393 3-axis magnetometer on I2C.
 //
 // Datasheet facts used (MLX90393 datasheet; firmware/README.md): commands SB 0x10|zyxt,

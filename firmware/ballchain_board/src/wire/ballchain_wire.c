@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 /*
  * ballchain_wire.c: CRC, frame encoder, incremental decoder, payload packing
  * and counts-to-tesla of the board/host protocol. See ballchain_wire.h.

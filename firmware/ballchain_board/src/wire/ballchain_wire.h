@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 /*
  * ballchain_wire.h: the one definition of the byte stream between the sensor
  * board and the host (docs/protocol.md).

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // The paper's analyses, run on the model and on simulated rigs
 // (simulated_rig.hpp).
@@ -50,7 +51,9 @@ double observability_chi(const FieldModel& model, const Eigen::Vector2d& gamma);
 
 /// phi over [-180, 180] and psi over [0, 180] deg, both ends included (the
 /// last step is shortened when the step does not divide the range). Rows in
-/// psi-major order. Throws std::invalid_argument for a step <= 0.
+/// psi-major order. Throws std::invalid_argument for a step <= 0 (or NaN)
+/// and for a grid of more than kMaxObservabilityGridPoints (checked first).
+inline constexpr double kMaxObservabilityGridPoints = 1e6;
 std::vector<ObservabilityPoint> observability_grid(const Setup& setup, double phi_step_deg, double psi_step_deg);
 
 // ---------------------------------------------------------------------------

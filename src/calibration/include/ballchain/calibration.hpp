@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Calibration of a rig (docs/design.md section 4):
 //
@@ -61,12 +62,20 @@ struct TareResult {
   /// axis has fewer than 2 finite readings (no noise estimate).
   std::vector<std::optional<Eigen::Vector3d>> noise_T;
   double rms_before_T = 0, rms_after_T = 0;  // RMS over all channels and frames
+  /// Finite readings at or beyond the sensor's range_T, dropped.
+  int saturated_readings = 0;
 };
 
 /// Mean and sample standard deviation of each channel over the frames.
 /// Throws CalibrationError when there are no frames, a frame has the wrong
-/// size, or a channel is never finite (non-finite readings are skipped).
+/// size, or a channel is never usable (non-finite readings, and readings at
+/// or beyond the sensor's range_T, are skipped).
 TareResult compute_tare(const Setup& setup, const std::vector<Eigen::VectorXd>& frames);
+/// Why this tare looks wrong, one line each: readings dropped as saturated,
+/// and every channel whose spread (std_T) exceeds max_spread_ratio times the
+/// datasheet noise at its sensor's settings (the chain still present, a
+/// moving field). Empty: plausible.
+std::vector<std::string> tare_warnings(const Setup& setup, const TareResult& tare, double max_spread_ratio = 3.0);
 /// Writes the offsets into setup.sensors[j].offset_T and, where measured,
 /// the noise into setup.sensors[j].noise_T (a sensor without a noise
 /// estimate keeps what it had).
@@ -133,6 +142,20 @@ struct IdentifyResult {
   /// Data residual RMS over all finite channels (priors excluded), before
   /// the fit (the start setup) and after (the calibrated setup).
   double rms_before_T = 0, rms_after_T = 0;
+  /// The fit against the noise model: RMS over the data of residual /
+  /// channel sigma (the start setup's channel_sigma_T: tare's noise_T, else
+  /// the datasheet's). 1: the model explains the data down to the noise;
+  /// beyond kCalibrationResidualLimit the calibration is not to be trusted.
+  double residual_noise_ratio = 0;
+  /// The frames that fit worst (index into the frames, their ratio as
+  /// above), worst first, at most 3.
+  struct FrameResidual {
+    int frame = 0;
+    double noise_ratio = 0;
+  };
+  std::vector<FrameResidual> worst_frames;
+  /// Sensor readings left out: an axis at or beyond the sensor's range_T.
+  int saturated_readings = 0;
   /// Base correction in world coordinates: p0' = p0 + dp, R' = exp([w]x) R.
   Eigen::Vector3d base_dp_m = Eigen::Vector3d::Zero();
   Eigen::Vector3d base_w_rad = Eigen::Vector3d::Zero();
@@ -140,6 +163,12 @@ struct IdentifyResult {
   /// p_sj' = p_sj + dp_j, R_sj' = exp([w_j]x) R_sj; applied to setup.sensors.
   std::vector<Eigen::Vector3d> sensor_dp_m, sensor_w_rad;
 };
+
+/// A calibration whose residual_noise_ratio exceeds this is refused by
+/// `calibrate` (exit 1 without --force): random fields give ~70, shuffled
+/// labels ~11; a good fit is ~1, also with a hand-built rig's unfitted
+/// sensor-pose errors of 0.5 mm, 1 deg (1.07: test/analysis/test_calibration.cpp).
+inline constexpr double kCalibrationResidualLimit = 3.0;
 
 /// Fits what `options` selects, starting from `start` (its offsets, if any,
 /// are the initial offsets). Throws CalibrationError for too little or

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Options of the shape estimator, with their defaults. A setup file's
 // `estimator:` section overrides any of them (see docs/setup.md).

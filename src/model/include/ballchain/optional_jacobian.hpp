@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // OptionalJacobian<Rows, Cols>: an optional, size-checked Jacobian output
 // parameter (as GTSAM's OptionalJacobian, manif's J_out_in). A function

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // What the field model, the estimator and the filter know about a rig: the
 // chain, where its base is, each sensor's pose, background offset, range and

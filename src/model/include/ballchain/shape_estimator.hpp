@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // ShapeEstimator: the chain's shape gamma from one field sample q_meas.
 //
@@ -63,7 +64,24 @@ enum class EstimateStatus : std::int8_t {
   /// The model gave a non-finite field at every candidate (a sensor on a
   /// ball centre); gamma is the previous estimate.
   kSolverFailure = 4,
+  /// The residual is impossible under the noise model: the chi-square of
+  /// the residual weighted by each channel's sigma exceeds its quantile at
+  /// kMismatchTailProbability (dof = channels used - 2). Wrong setup,
+  /// miscalibration, a disturbed field; the best fit is returned.
+  kModelMismatch = 5,
+  /// The field is weaker than any shape of the chain makes (under half the
+  /// weakest over the cold-start grid, noise-weighted): the chain is absent
+  /// or the sensors dead. Previous estimate returned, track kept; no solve.
+  kNoSignal = 6,
+  /// The data do not determine the shape: chi ~ 0 (no field changes with
+  /// gamma) or the covariance overflows. gamma_cov and tip_cov_m2 are
+  /// infinite on the diagonal and covariance_known is false.
+  kUnobservable = 7,
 };
+
+/// False-alarm probability of the kModelMismatch test on frames that fit
+/// the noise model (a residual this unlikely is called a mismatch).
+inline constexpr double kMismatchTailProbability = 1e-4;
 
 const char* to_string(EstimateStatus status);
 
@@ -90,6 +108,13 @@ struct ShapeEstimate {
   /// normal equations and the noise level below.
   Eigen::Matrix2d gamma_cov = Eigen::Matrix2d::Zero();
   Eigen::Matrix3d tip_cov_m2 = Eigen::Matrix3d::Zero();
+  /// The covariances above are finite numbers from this solve. False for
+  /// kInvalidInput, kSolverFailure, kNoSignal (zeros there) and
+  /// kUnobservable (infinite): writers print them as unknown.
+  bool covariance_known = false;
+  /// Sum over used channels of (residual / channel sigma in force)^2 and the
+  /// bound it was held against (kModelMismatch above it).
+  double residual_chi2 = 0.0, residual_chi2_bound = 0.0;
   /// Noise standard deviation used for the covariance, tesla, that of the
   /// quietest channels (x, y; the others scaled by the noise model,
   /// channel_noise.hpp): options.noise_T, or estimated from this solve's residual.
@@ -114,16 +139,26 @@ class ShapeEstimator {
  public:
   using Channels = Eigen::Matrix<double, kNumChannels, 1>;
 
-  /// Throws std::invalid_argument when kNumChannels does not match the setup
-  /// or the options are out of range (start-up only).
+  /// Throws std::invalid_argument when kNumChannels does not match the setup,
+  /// the rig has no sensor, a sensor's range, sigma or offset is not a
+  /// finite (positive) number, or the options are out of range (start-up only).
   explicit ShapeEstimator(const RigModel& rig) : ShapeEstimator(rig, rig.estimator) {}
   ShapeEstimator(const RigModel& rig, const EstimatorOptions& options);
 
   /// Warm-started estimate along a stream of samples (sensor frames, tesla,
-  /// raw: the setup's offsets are subtracted here).
+  /// raw: the setup's offsets are subtracted here). Both throw
+  /// std::invalid_argument for a vector that is not num_channels() long.
   [[nodiscard]] ShapeEstimate track(const Channels& q_meas_T);
   /// Cold start with no prior; also resets the track to its result.
   [[nodiscard]] ShapeEstimate estimate(const Channels& q_meas_T);
+
+  /// True when q_T (offsets removed) is weaker than the chain's weakest
+  /// field on the channels where used != 0 (kNoSignal). No allocation.
+  bool no_signal(const Channels& q_T, const Channels& used) const;
+  /// Chi-square bound of the mismatch test for `dof` degrees of freedom.
+  double mismatch_bound(int dof) const { return mismatch_bound_[std::max(0, std::min(dof, num_channels_))]; }
+  /// Per-channel noise sigma the residual test uses, tesla.
+  const Channels& channel_sigma_T() const { return sigma_T_; }
 
   const FieldModel& model() const { return model_; }
   int num_channels() const { return num_channels_; }
@@ -202,6 +237,7 @@ class ShapeEstimator {
   ShapeEstimate cold_start(ShapeEstimate out);
   void finish(const Solve& solve, ShapeEstimate& out);
   ShapeEstimate invalid(ShapeEstimate out, EstimateStatus status) const;
+  void check_size(const Channels& q_meas_T) const;
   static bool on_boundary(const Eigen::Vector2d& gamma) { return gamma.norm() > kPi * (1.0 - 1e-9); }
 
   FieldModel model_;
@@ -211,6 +247,10 @@ class ShapeEstimator {
   Channels range_T_;
   Channels base_gain_;               // 1 / kDefaultGainScale_T * noise_ratio_^-1 per channel
   Channels noise_ratio_;             // sigma_i / min sigma of the noise model (>= 1)
+  Channels sigma_T_;                 // channel sigma in force: noise_T * noise_ratio_, else the rig's
+  std::vector<double> mismatch_bound_;  // chi-square quantile by dof, sized at construction
+  Eigen::VectorXd grid_energy_;      // |q / sigma|^2 over all channels at each grid point
+  double min_grid_energy_ = 0.0;
   std::vector<Eigen::Vector2d> region_centres_;
   std::vector<Channels> region_gains_;
   Eigen::Matrix<double, kNumChannels, Eigen::Dynamic> grid_q_T_;  // q at each grid point
@@ -242,6 +282,9 @@ inline const char* to_string(EstimateStatus status) {
     case EstimateStatus::kIterationLimit: return "iteration_limit";
     case EstimateStatus::kInvalidInput: return "invalid_input";
     case EstimateStatus::kSolverFailure: return "solver_failure";
+    case EstimateStatus::kModelMismatch: return "model_mismatch";
+    case EstimateStatus::kNoSignal: return "no_signal";
+    case EstimateStatus::kUnobservable: return "unobservable";
   }
   return "unknown";
 }
@@ -256,6 +299,48 @@ inline double reciprocal_condition(const Eigen::Matrix2d& gram) {
   const double lambda_max = half_trace + disc;
   const double lambda_min = std::max(0.0, half_trace - disc);
   return lambda_max > 0.0 ? std::sqrt(lambda_min / lambda_max) : 0.0;
+}
+
+/// Regularised upper incomplete gamma Q(a, x) (series / continued fraction).
+inline double gamma_q(double a, double x) {
+  if (x <= 0.0) return 1.0;
+  const double log_prefix = -x + a * std::log(x) - std::lgamma(a);
+  if (x < a + 1.0) {
+    double term = 1.0 / a, sum = term;
+    for (int n = 1; n < 1000; ++n) {
+      term *= x / (a + n);
+      sum += term;
+      if (std::abs(term) < std::abs(sum) * 1e-16) break;
+    }
+    return 1.0 - sum * std::exp(log_prefix);
+  }
+  const double tiny = 1e-300;
+  double b = x + 1.0 - a, c = 1.0 / tiny, d = 1.0 / b, h = d;
+  for (int i = 1; i < 1000; ++i) {
+    const double an = -i * (i - a);
+    b += 2.0;
+    d = an * d + b;
+    if (std::abs(d) < tiny) d = tiny;
+    c = b + an / c;
+    if (std::abs(c) < tiny) c = tiny;
+    d = 1.0 / d;
+    const double delta = d * c;
+    h *= delta;
+    if (std::abs(delta - 1.0) < 1e-16) break;
+  }
+  return std::exp(log_prefix) * h;
+}
+
+/// x with P(chi^2_dof > x) = tail (bisection; start-up only).
+inline double chi_square_quantile_upper(int dof, double tail) {
+  if (dof <= 0) return 0.0;
+  double lo = 0.0, hi = 10.0 * dof + 200.0;
+  while (gamma_q(0.5 * dof, 0.5 * hi) > tail && hi < 1e7) hi *= 2.0;
+  for (int i = 0; i < 200; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (gamma_q(0.5 * dof, 0.5 * mid) > tail ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
 }
 
 }  // namespace detail
@@ -296,16 +381,28 @@ ShapeEstimator<N>::ShapeEstimator(const RigModel& rig, const EstimatorOptions& o
   }
   std::string why;
   if (!options_.IsValid(&why)) throw std::invalid_argument(why);
+  if (!std::isfinite(options_.noise_T)) throw std::invalid_argument("estimator.noise_T: must be finite");
+  if (rig.num_sensors() < 1) throw std::invalid_argument("ShapeEstimator: the rig has no sensor");
   const int n = num_channels_;
   offset_T_.resize(n);
   range_T_.resize(n);
   for (int j = 0; j < rig.num_sensors(); ++j) {
-    offset_T_.template segment<3>(3 * j) = rig.sensors[j].offset_T;
-    range_T_.template segment<3>(3 * j).setConstant(rig.sensors[j].range_T);
+    const SensorModel& s = rig.sensors[j];
+    // A non-finite or non-positive value here would turn every drop test and
+    // weight into NaN: refuse it at start-up.
+    if (!s.offset_T.allFinite() || !(s.range_T > 0.0) || !(s.sigma_T.array() > 0.0).all() || !s.sigma_T.allFinite()) {
+      throw std::invalid_argument("ShapeEstimator: sensor " + std::to_string(j) +
+                                  ": offset_T must be finite, range_T and sigma_T positive and finite");
+    }
+    offset_T_.template segment<3>(3 * j) = s.offset_T;
+    range_T_.template segment<3>(3 * j).setConstant(s.range_T);
   }
   const Eigen::VectorXd sigma = rig.channel_sigma_T();
   noise_ratio_ = sigma / sigma.minCoeff();
   base_gain_ = noise_ratio_.cwiseInverse() / kDefaultGainScale_T;
+  sigma_T_ = options_.noise_T > 0.0 ? Channels(options_.noise_T * noise_ratio_) : Channels(sigma);
+  mismatch_bound_.assign(n + 1, 0.0);
+  for (int k = 1; k <= n; ++k) mismatch_bound_[k] = detail::chi_square_quantile_upper(k, kMismatchTailProbability);
   for (const RegionGain& g : rig.region_gains) {
     region_centres_.push_back(g.gamma);
     region_gains_.push_back(g.gain);
@@ -328,6 +425,12 @@ ShapeEstimator<N>::ShapeEstimator(const RigModel& rig, const EstimatorOptions& o
     grid_q_T_.col(static_cast<Eigen::Index>(g)) = q;
   }
   grid_cost_.resize(grid_q_T_.cols());
+  grid_energy_.resize(grid_q_T_.cols());
+  for (Eigen::Index g = 0; g < grid_q_T_.cols(); ++g) {
+    const double e = grid_q_T_.col(g).cwiseQuotient(sigma_T_).squaredNorm();
+    grid_energy_[g] = e == e ? e : std::numeric_limits<double>::infinity();  // a sensor on a ball centre
+  }
+  min_grid_energy_ = grid_energy_.minCoeff();
   q_T_.resize(n);
   usable_.resize(n);
   used_.resize(n);
@@ -474,25 +577,50 @@ void ShapeEstimator<N>::finish(const Solve& solve, ShapeEstimate& out) {
   out.noise_T = sigma_T;
   // Weighted least squares with noise sigma_i on channel i:
   //   Cov = sigma^2 A^-1 (J^T K^4 R^2 J) A^-1,  A = J^T K^2 J,  R = diag(noise_ratio_)
-  // (= sigma^2 (J^T J)^-1 for uniform K and R).
+  // (= sigma^2 (J^T J)^-1 for uniform K and R). Summed over G = K J / s with
+  // s = max |K J|, so a huge moment cannot overflow A (chi is scale-free):
+  //   Cov = sigma^2 / s^2 A'^-1 B' A'^-1,  A' = G^T G,  B' = G^T (K R)^2 G.
+  double s = 0.0;
+  for (int i = 0; i < num_channels_; ++i) s = std::max(s, std::abs(gain_[i]) * J_q_gamma_.row(i).cwiseAbs().maxCoeff());
   Eigen::Matrix2d A = Eigen::Matrix2d::Zero(), B = Eigen::Matrix2d::Zero();
-  for (int i = 0; i < num_channels_; ++i) {  // sums of rank-1 terms: no temporaries
-    const Eigen::Matrix2d JtJ_i = J_q_gamma_.row(i).transpose() * J_q_gamma_.row(i);
-    const double k2 = gain_[i] * gain_[i];
-    A += k2 * JtJ_i;
-    B += k2 * k2 * noise_ratio_[i] * noise_ratio_[i] * JtJ_i;
+  if (s > 0.0 && std::isfinite(s)) {
+    for (int i = 0; i < num_channels_; ++i) {  // sums of rank-1 terms: no temporaries
+      const Eigen::RowVector2d G_i = (gain_[i] / s) * J_q_gamma_.row(i);
+      const Eigen::Matrix2d GtG_i = G_i.transpose() * G_i;
+      const double kr = gain_[i] * noise_ratio_[i];
+      A += GtG_i;
+      B += kr * kr * GtG_i;
+    }
   }
   out.chi = detail::reciprocal_condition(A);
   const double det = A.determinant();
+  out.covariance_known = false;
   if (out.chi > 1e-12 && std::isfinite(det) && det > 0.0) {
     const Eigen::Matrix2d A_inv = A.inverse();
-    out.gamma_cov = sigma_T * sigma_T * A_inv * B * A_inv;
+    out.gamma_cov = (sigma_T / s) * (sigma_T / s) * A_inv * B * A_inv;
     out.tip_cov_m2 = J_tip_gamma * out.gamma_cov * J_tip_gamma.transpose();
-  } else {
-    out.gamma_cov.setZero();
-    out.tip_cov_m2.setZero();
+    out.covariance_known = out.gamma_cov.allFinite() && out.tip_cov_m2.allFinite();
   }
-  out.status = solve.converged ? EstimateStatus::kConverged : EstimateStatus::kIterationLimit;
+  if (!std::isfinite(out.chi)) out.chi = 0.0;
+  // Residual test against the noise model in force (not against this
+  // frame's own residual): impossible under the noise -> model mismatch.
+  double chi2 = 0.0;
+  for (int i = 0; i < num_channels_; ++i) {
+    const double r = used_[i] * (q_model_T_[i] - q_T_[i]) / sigma_T_[i];
+    chi2 += r * r;
+  }
+  out.residual_chi2 = chi2;
+  out.residual_chi2_bound = mismatch_bound(out.channels_used - 2);
+  if (!out.covariance_known) {
+    // Nothing (or nothing finite) is known about the error: infinite, never zero.
+    out.gamma_cov = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
+    out.tip_cov_m2 = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
+    out.status = EstimateStatus::kUnobservable;
+  } else if (!(chi2 <= out.residual_chi2_bound) && out.channels_used > 2) {
+    out.status = EstimateStatus::kModelMismatch;
+  } else {
+    out.status = solve.converged ? EstimateStatus::kConverged : EstimateStatus::kIterationLimit;
+  }
 }
 
 template <int N>
@@ -507,7 +635,38 @@ ShapeEstimate ShapeEstimator<N>::invalid(ShapeEstimate out, EstimateStatus statu
   out.chi = 0.0;
   out.gamma_cov.setZero();
   out.tip_cov_m2.setZero();
+  out.covariance_known = false;
   return out;
+}
+
+template <int N>
+void ShapeEstimator<N>::check_size(const Channels& q_meas_T) const {
+  // One compare; only the error path allocates (the message).
+  if (q_meas_T.size() != num_channels_) {
+    throw std::invalid_argument("ShapeEstimator: got " + std::to_string(q_meas_T.size()) + " channels, the rig has " +
+                                std::to_string(num_channels_));
+  }
+}
+
+template <int N>
+bool ShapeEstimator<N>::no_signal(const Channels& q_T, const Channels& used) const {
+  double energy = 0.0;
+  for (int i = 0; i < num_channels_; ++i) {
+    const double v = used[i] != 0.0 ? q_T[i] / sigma_T_[i] : 0.0;
+    energy += v * v;
+  }
+  // Half the weakest amplitude (a quarter of the energy). Cheap test first:
+  // the weakest over all channels bounds the weakest over the used ones.
+  if (!(energy < 0.25 * min_grid_energy_)) return false;
+  for (Eigen::Index g = 0; g < grid_q_T_.cols(); ++g) {
+    double e = 0.0;
+    for (int i = 0; i < num_channels_; ++i) {
+      const double v = used[i] != 0.0 ? grid_q_T_(i, g) / sigma_T_[i] : 0.0;
+      e += v * v;
+    }
+    if (!(energy < 0.25 * e)) return false;
+  }
+  return true;
 }
 
 template <int N>
@@ -591,8 +750,10 @@ ShapeEstimate ShapeEstimator<N>::cold_start(ShapeEstimate out) {
 
 template <int N>
 ShapeEstimate ShapeEstimator<N>::estimate(const Channels& q_meas_T) {
+  check_size(q_meas_T);
   ShapeEstimate out;
   if (prepare(q_meas_T, out) < kMinUsableChannels) return invalid(out, EstimateStatus::kInvalidInput);
+  if (no_signal(q_T_, usable_)) return invalid(out, EstimateStatus::kNoSignal);
   out = cold_start(out);
   if (out.status != EstimateStatus::kSolverFailure) {
     has_track_ = true;
@@ -604,19 +765,23 @@ ShapeEstimate ShapeEstimator<N>::estimate(const Channels& q_meas_T) {
 
 template <int N>
 ShapeEstimate ShapeEstimator<N>::track(const Channels& q_meas_T) {
+  check_size(q_meas_T);
   if (!has_track_) return estimate(q_meas_T);
   ShapeEstimate out;
   if (prepare(q_meas_T, out) < kMinUsableChannels) return invalid(out, EstimateStatus::kInvalidInput);
+  if (no_signal(q_T_, usable_)) return invalid(out, EstimateStatus::kNoSignal);
   const Solve warm = solve_with_reweighting(track_gamma_);
   ShapeEstimate result = out;
   result.iterations = warm.iterations;
   if (warm.finite) finish(warm, result);
-  // Lost: no finite solve, a residual far above the running level, or stuck
-  // on the boundary with a residual well above it.
+  // Lost: no finite solve, a residual far above the running level or
+  // impossible under the noise, or stuck on the boundary with a residual
+  // well above it.
   const double reference_rms = std::max(track_rms_T_, options_.track_noise_floor_T);
   const double ratio = warm.finite ? (result.residual_rms_T * result.residual_rms_T) / (reference_rms * reference_rms)
                                    : std::numeric_limits<double>::infinity();
-  const bool lost = ratio > options_.lost_track_cost_ratio || (on_boundary(warm.gamma) && ratio > 4.0);
+  const bool lost = ratio > options_.lost_track_cost_ratio || (on_boundary(warm.gamma) && ratio > 4.0) ||
+                    (warm.finite && result.status == EstimateStatus::kModelMismatch);
   if (lost) {
     ShapeEstimate cold = cold_start(out);
     cold.iterations += warm.iterations;
@@ -630,6 +795,8 @@ ShapeEstimate ShapeEstimator<N>::track(const Channels& q_meas_T) {
     }
   }
   track_gamma_ = result.gamma;
+  // A mismatched frame says nothing of the rig's residual level.
+  if (result.status == EstimateStatus::kModelMismatch) return result;
   // Running residual level: a slow average, so one noisy frame cannot raise
   // the threshold much, and a recovered frame restarts it.
   track_rms_T_ = (lost || track_rms_T_ == 0.0) ? result.residual_rms_T : 0.9 * track_rms_T_ + 0.1 * result.residual_rms_T;

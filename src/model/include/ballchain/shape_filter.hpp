@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // ShapeFilter: temporal estimation of the chain's shape from a stream of
 // field samples, beating the single-frame noise floor. docs/filter.md.
@@ -205,47 +206,7 @@ struct FilterStepRecord {
 
 namespace detail {
 
-/// Regularised upper incomplete gamma Q(a, x) (series / continued fraction).
-inline double gamma_q(double a, double x) {
-  if (x <= 0.0) return 1.0;
-  const double log_prefix = -x + a * std::log(x) - std::lgamma(a);
-  if (x < a + 1.0) {
-    double term = 1.0 / a, sum = term;
-    for (int n = 1; n < 1000; ++n) {
-      term *= x / (a + n);
-      sum += term;
-      if (std::abs(term) < std::abs(sum) * 1e-16) break;
-    }
-    return 1.0 - sum * std::exp(log_prefix);
-  }
-  const double tiny = 1e-300;
-  double b = x + 1.0 - a, c = 1.0 / tiny, d = 1.0 / b, h = d;
-  for (int i = 1; i < 1000; ++i) {
-    const double an = -i * (i - a);
-    b += 2.0;
-    d = an * d + b;
-    if (std::abs(d) < tiny) d = tiny;
-    c = b + an / c;
-    if (std::abs(c) < tiny) c = tiny;
-    d = 1.0 / d;
-    const double delta = d * c;
-    h *= delta;
-    if (std::abs(delta - 1.0) < 1e-16) break;
-  }
-  return std::exp(log_prefix) * h;
-}
-
-/// x with P(chi^2_dof > x) = tail (bisection; start-up only).
-inline double chi_square_quantile_upper(int dof, double tail) {
-  if (dof <= 0) return 0.0;
-  double lo = 0.0, hi = 10.0 * dof + 200.0;
-  while (gamma_q(0.5 * dof, 0.5 * hi) > tail && hi < 1e7) hi *= 2.0;
-  for (int i = 0; i < 200; ++i) {
-    const double mid = 0.5 * (lo + hi);
-    (gamma_q(0.5 * dof, 0.5 * mid) > tail ? lo : hi) = mid;
-  }
-  return 0.5 * (lo + hi);
-}
+// gamma_q and chi_square_quantile_upper: shape_estimator.hpp.
 
 inline Eigen::Matrix4d transition(double dt) {
   Eigen::Matrix4d F = Eigen::Matrix4d::Identity();
@@ -429,7 +390,7 @@ ShapeFilter<N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
       !(o.gate_tail_probability > 0.0 && o.gate_tail_probability < 1.0) || o.divergence_rejections < 1 ||
       !(o.divergence_nis_ratio > 1.0) || !(o.nis_window_s > 0.0) || !(o.max_gap_s > 0.0) || !(o.model_sigma_T >= 0.0) ||
       !(o.noise_scale_window_s > 0.0) || !(o.min_noise_scale > 0.0) || !(o.max_noise_scale >= o.min_noise_scale)) {
-    throw std::invalid_argument("filter options out of range (see include/ballchain/shape_filter.hpp)");
+    throw std::invalid_argument("filter options out of range (see ballchain/shape_filter.hpp)");
   }
   const Eigen::VectorXd sigma = o.sigma_T.size() == 0 ? rig.channel_sigma_T() : o.sigma_T;
   if (sigma.size() != n || !(sigma.array() > 0.0).all() || !sigma.allFinite()) {
@@ -586,6 +547,11 @@ void ShapeFilter<N>::fill_shape(const State& x, const StateCov& P, FilterEstimat
   s.tip_m = s.ball_m.col(model().num_balls() - 1);
   s.gamma_cov = P.template topLeftCorner<2, 2>();
   s.tip_cov_m2 = J_tip * s.gamma_cov * J_tip.transpose();
+  s.covariance_known = s.gamma_cov.allFinite() && s.tip_cov_m2.allFinite();
+  if (!s.covariance_known) {  // overflowed: unknown, reported infinite (never a NaN)
+    s.gamma_cov = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
+    s.tip_cov_m2 = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
+  }
   out.gamma_rate = x.template tail<2>();
   out.gamma_rate_cov = P.template bottomRightCorner<2, 2>();
   out.state_cov = P;
@@ -597,17 +563,23 @@ template <int N>
 void ShapeFilter<N>::fill_residual(FilterEstimate& out, const Eigen::Matrix2d& A) {
   ShapeEstimate& s = out.shape;
   if (s.channels_used <= 0) return;
-  double ss = 0.0, sigma2 = 0.0;
+  double ss = 0.0, sigma2 = 0.0, chi2 = 0.0;
   for (int i = 0; i < num_channels_; ++i) {
     if (weight_[i] == 0.0) continue;
     const double r = q_model_T_[i] - z_T_[i];
     ss += r * r;
+    chi2 += weight_[i] * r * r;  // against the sigma in force, noise scale included
     sigma2 += noise_scale_ * sigma_T_[i] * sigma_T_[i];
   }
   s.cost = 0.5 * ss / (kDefaultGainScale_T * kDefaultGainScale_T);
   s.residual_rms_T = std::sqrt(ss / s.channels_used);
   s.noise_T = std::sqrt(sigma2 / s.channels_used);
   s.chi = detail::reciprocal_condition(A);  // of W^(1/2) J
+  if (!std::isfinite(s.chi)) s.chi = 0.0;
+  // The posterior residual has between used - 2 and used dof (the prior
+  // takes part): held against the used-dof quantile.
+  s.residual_chi2 = chi2;
+  s.residual_chi2_bound = estimator_.mismatch_bound(s.channels_used);
 }
 
 template <int N>
@@ -626,7 +598,10 @@ void ShapeFilter<N>::update_noise_scale(double nis, int dof, double dt) {
 template <int N>
 bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) {
   const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
-  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure) return false;
+  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure ||
+      cold.status == EstimateStatus::kNoSignal) {
+    return false;
+  }
   // Prior of gamma: this frame's information at the cold start's solution,
   // with the filter's per-channel weights.
   Eigen::Matrix2d A;
@@ -683,10 +658,16 @@ bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) 
 
 template <int N>
 FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std::uint64_t exclude_mask) {
+  if (q_meas_T.size() != num_channels_) {  // one compare; only the error path allocates
+    throw std::invalid_argument("ShapeFilter: got " + std::to_string(q_meas_T.size()) + " channels, the rig has " +
+                                std::to_string(num_channels_));
+  }
   FilterEstimate out;
   ++frames_;
   out.t_s = t_s;
   const int used = prepare(q_meas_T, exclude_mask, out);
+  // Chain absent (a field weaker than any shape makes): no update, no start.
+  const bool absent = used >= kMinUsableChannels && estimator_.no_signal(z_T_, weight_);
   out.nis_dof = used;
   out.gate = gate(used);
   auto finish = [&]() -> FilterEstimate& {
@@ -702,13 +683,13 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
   if (!initialised_ || gap) {
     out.dt_s = initialised_ ? dt : 0.0;
     const FilterReinitCause cause = gap ? FilterReinitCause::kTimeGap : pending_cause_;
-    if (used >= kMinUsableChannels && reinitialise(cause, out)) {
+    if (used >= kMinUsableChannels && !absent && reinitialise(cause, out)) {
       t_prev_s_ = t_s;
       return finish();
     }
     if (!initialised_) {
       out.status = FilterStatus::kNotInitialised;
-      out.shape.status = EstimateStatus::kInvalidInput;
+      out.shape.status = absent ? EstimateStatus::kNoSignal : EstimateStatus::kInvalidInput;
       record_ = FilterStepRecord();
       record_.t_s = t_s;
       record_.restart = true;
@@ -788,8 +769,9 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
     record_.status = status;
   };
 
-  if (used < kMinUsableChannels) {
+  if (used < kMinUsableChannels || absent) {
     coast(FilterStatus::kPredicted);
+    if (absent) out.shape.status = EstimateStatus::kNoSignal;
     return finish();
   }
 
@@ -913,6 +895,11 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
   fill_shape(x, P, out);
   fill_residual(out, A);  // at the last linearisation point (within step_tolerance_rad)
   out.shape.status = converged ? EstimateStatus::kConverged : EstimateStatus::kIterationLimit;
+  if (!out.shape.covariance_known || !(out.shape.chi > 1e-12)) {
+    out.shape.status = EstimateStatus::kUnobservable;
+  } else if (!(out.shape.residual_chi2 <= out.shape.residual_chi2_bound)) {
+    out.shape.status = EstimateStatus::kModelMismatch;
+  }
   record_.x = x;
   record_.P = P;
   record_.status = out.status;
@@ -938,7 +925,10 @@ bool ShapeFilter<N>::check_consistency(double dt, int used, const State& x, cons
   }
   time_since_check_s_ = 0.0;
   const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
-  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure) return false;
+  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure ||
+      cold.status == EstimateStatus::kNoSignal) {
+    return false;
+  }
   const Eigen::Vector2d d = cold.gamma - x.template head<2>();
   const Eigen::LDLT<Eigen::Matrix2d> S(P.template topLeftCorner<2, 2>() + cold.gamma_cov);
   if (!(d.dot(S.solve(d)) > agreement_gate_)) return false;
@@ -994,6 +984,7 @@ inline std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std
     s.tip_m = s.ball_m.col(model.num_balls() - 1);
     s.gamma_cov = Ps[k].topLeftCorner<2, 2>();
     s.tip_cov_m2 = J_tip * s.gamma_cov * J_tip.transpose();
+    s.covariance_known = s.gamma_cov.allFinite() && s.tip_cov_m2.allFinite();
     e.gamma_rate = x.tail<2>();
     e.gamma_rate_cov = Ps[k].bottomRightCorner<2, 2>();
     e.state_cov = Ps[k];

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // The setup files that ship with ballchain (calib/: the paper's Config I and
 // II), wherever ballchain is: `load_setup(calib_file("paper_config_I.yaml"))`

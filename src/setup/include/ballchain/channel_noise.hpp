@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // The noise model of a setup's channels: each sensor's measured noise
 // (`noise_T`, written by `ballchain_analyze tare`) when the setup has it, else

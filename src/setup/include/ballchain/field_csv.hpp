@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Labelled field data (docs/setup.md, "Field data"): CSV with the header
 //   [t_s,]phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T,...,s{m-1}_z_T
@@ -10,6 +11,7 @@
 // "FILE: line N: what", so callers never act on part of a file.
 
 #include <Eigen/Core>
+#include <cstddef>
 #include <istream>
 #include <optional>
 #include <stdexcept>
@@ -37,7 +39,12 @@ class FieldCsvError : public std::runtime_error {
 
 /// The header line for m sensors (no newline), with or without the t_s column.
 std::string field_csv_header(int num_sensors, bool with_time = false);
-/// Reads a whole file; its header must match num_sensors. Throws FieldCsvError.
+/// The largest field data read (a file, or a stream such as stdin): 256 MiB,
+/// some 25 minutes of four sensors at 500 Hz written at full precision.
+inline constexpr std::size_t kMaxFieldCsvBytes = std::size_t{256} << 20;
+
+/// Reads a whole file (a regular file, at most kMaxFieldCsvBytes); its
+/// header must match num_sensors. Throws FieldCsvError.
 std::vector<FieldSample> read_field_csv(const std::string& path, int num_sensors);
 /// Same, from a stream; `source` names it in errors.
 std::vector<FieldSample> read_field_csv(std::istream& in, const std::string& source, int num_sensors);

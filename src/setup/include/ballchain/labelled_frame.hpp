@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // A frame of raw readings with the shape it was taken at: the input of the
 // calibrations and the output of a simulated rig.

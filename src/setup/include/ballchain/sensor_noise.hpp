@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // MLX90393 reading noise and conversion time from its datasheet, per
 // measurement setting. Header-only, no setup dependency (plain ints in).

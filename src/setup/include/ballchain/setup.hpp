@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // A whole ballchain setup: the chain, where its base is, the sensor array,
 // estimator options and calibration results, as read from one YAML file.
@@ -8,6 +9,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <array>
+#include <cstddef>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -100,7 +102,11 @@ RigModel rig_model(const Setup& setup);
 /// mlx90393_measurement_time_us (2033 us at the firmware default).
 int frame_period_us(const Setup& setup);
 
-/// Reads and validates a setup file. Throws SetupError.
+/// Setup files are small (a few kB); anything beyond this is not one.
+inline constexpr std::size_t kMaxSetupFileBytes = 1 << 20;
+
+/// Reads and validates a setup file: a regular file of at most
+/// kMaxSetupFileBytes. Throws SetupError.
 Setup load_setup(const std::string& path);
 /// Same, from YAML text; `source` names it in error messages.
 Setup parse_setup(const std::string& yaml_text, const std::string& source);

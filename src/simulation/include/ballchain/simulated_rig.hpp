@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // A simulated rig: the truth behind a nominal setup file (magnets, sensor
 // placement and orientation, base mount, background field) measured by

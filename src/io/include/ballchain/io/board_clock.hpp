@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // BoardClock: the board's clock (micros(), unwrapped: RawField::board_utime,
 // sample_utime) mapped onto a host clock.

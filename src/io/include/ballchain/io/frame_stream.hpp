@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // FrameStream: bytes from the sensor board in, typed frames out.
 //
@@ -7,7 +8,9 @@
 // with the settings the sample carries (GAIN_SEL, RES, HALLCONF), refuses
 // saturated samples (the board's status 6, or a raw word at the limit of its
 // RES: the host checks too), unwraps the board's 32-bit clock (the frame's
-// close time and every sample's end of conversion) and counts sequence gaps.
+// close time and every sample's end of conversion) and counts sequence gaps
+// (a backward or huge jump is a board reset, not lost frames). Every good
+// frame is counted: DATA, INFO, ERROR, malformed, of an unknown type.
 // Statistics are 64-bit and only grow.
 //
 // Not thread-safe; one reader thread. push() is O(1) and never throws.
@@ -28,6 +31,10 @@ inline constexpr std::int8_t kSensorSaturated = BALLCHAIN_SENSOR_SATURATED;
 /// The board had no finished conversion of this sensor for the frame.
 inline constexpr std::int8_t kSensorNoSample = BALLCHAIN_SENSOR_NO_SAMPLE;
 inline constexpr int kMaxSensors = BALLCHAIN_WIRE_MAX_SENSORS;
+/// The largest forward sequence jump counted as lost frames: two seconds at
+/// 500 Hz. A bigger jump (one frame with seq + 0x7FFFFFFE) is not 2^31 lost
+/// frames but a board that restarted or a corrupt sequence number.
+inline constexpr std::uint32_t kMaxSequenceGap = 1000;
 
 /// One data frame, converted: what raw_field_t carries, plus the host's
 /// monotonic arrival time for latency measurement.
@@ -58,14 +65,21 @@ struct StreamStats {
   std::uint64_t frames_ok = 0;          ///< DATA frames with a good CRC
   std::uint64_t info_frames = 0;
   std::uint64_t error_frames = 0;
-  // Good frames of an unknown type or a payload that does not parse are not
-  // counted here: push() reports each (kOther, kMalformed).
+  /// Frames with a good CRC whose payload does not parse (a DATA frame with
+  /// n = 255 sensors, a short INFO, ...): a protocol mismatch.
+  std::uint64_t frames_malformed = 0;
+  /// Good frames of a type this host does not know (skipped).
+  std::uint64_t other_frames = 0;
   std::uint64_t frames_bad_crc = 0;
   std::uint64_t frames_too_long = 0;
   std::uint64_t frames_bad_version = 0;
-  std::uint64_t frames_dropped = 0;     ///< data frames missing by sequence gaps
+  /// Data frames missing by sequence gaps of at most kMaxSequenceGap.
+  std::uint64_t frames_dropped = 0;
   std::uint64_t bytes_discarded = 0;    ///< bytes not part of a good frame
-  std::uint64_t board_resets = 0;       ///< sequence went backwards (board restarted)
+  /// The sequence went backwards or jumped ahead by more than
+  /// kMaxSequenceGap: a board restart (or a foreign stream), not lost frames;
+  /// the sequence and the board clock start again from that frame.
+  std::uint64_t board_resets = 0;
   /// Sensor samples with a non-zero status other than saturated (missing,
   /// bus, device, config error, unsupported settings, no sample).
   std::uint64_t sensor_errors = 0;

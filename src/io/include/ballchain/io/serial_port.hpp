@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // SerialPort: a POSIX serial device (USB CDC board, FTDI, or a pty) opened
 // raw 8N1, no flow control, read with poll() and a timeout.

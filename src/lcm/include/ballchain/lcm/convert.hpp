@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Adapters between ballchain's types and its LCM messages (package ballchain,
 // lcmtypes/ballchain/*.lcm). The estimator core never sees LCM; this is the

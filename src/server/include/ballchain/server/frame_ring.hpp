@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // FrameRing: the bounded queue from the reader thread (serial or LCM input)
 // to the worker thread (estimate, publish). The reader never waits on the

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // LatencyStats: the server's latency figures, measurement to the return of
 // the SHAPE publish call. The worker records every estimate; totals() (any

@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // SensorMap: which sensor of a frame is which sensor of the setup, and each
 // setup sensor's latest status. By I2C address when every setup address is

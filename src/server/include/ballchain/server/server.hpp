@@ -1,3 +1,4 @@
+// SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // Server: the engine of the ballchain_server daemon (docs/host.md).
 //
@@ -49,6 +50,10 @@ enum class EstimatorKind {
   kPerFrame  ///< the per-frame estimator (ShapeEstimator::track)
 };
 
+/// The longest a replay waits for the next event: a jump in the log's
+/// timestamps (10^15 us) must not hang the replay.
+inline constexpr double kMaxReplayPauseS = 1.0;
+
 /// The channel replays read unless told otherwise: what a live server with
 /// the default prefix publishes (and `lcm-logger -c BALLCHAIN_RAW` records).
 inline constexpr const char* kDefaultRawChannel = "BALLCHAIN_RAW";
@@ -88,8 +93,13 @@ struct ServerTotals {
   /// Frames the decoder refused: bad CRC, impossible length, another
   /// protocol version (frames_bad_crc is the first of those alone).
   std::uint64_t frames_rejected = 0, frames_bad_crc = 0;
-  /// Good CRC, but the payload did not parse.
+  /// Good CRC, but the payload did not parse (replay: events skipped as
+  /// undecodable or inconsistent).
   std::uint64_t frames_malformed = 0;
+  /// Good frames of an unknown type; INFO and ERROR frames; ERROR frames
+  /// about an address the setup lacks; board restarts (a backward or huge
+  /// sequence jump).
+  std::uint64_t frames_unknown = 0, info_frames = 0, error_frames = 0, protocol_errors = 0, board_resets = 0;
   std::uint64_t frames_dropped = 0, bytes_discarded = 0;
   std::uint64_t sequence_gaps = 0, host_queue_drops = 0, estimates = 0, skipped = 0, reconnects = 0;
   std::uint64_t raw_published = 0, estimates_converged = 0, estimates_not_converged = 0;
@@ -110,8 +120,11 @@ class Server {
   /// Runs until `stop` becomes true (or the replay ends). Returns the exit
   /// code: 0 after a clean stop or a replay of at least one frame; 1 (one
   /// line to the log says why) when the device cannot be opened at start,
-  /// the replay log is unreadable or has no raw_field_t on replay_channel,
-  /// or the LCM input cannot be subscribed.
+  /// the replay log is unreadable, is not an lcm log at all, or has no
+  /// raw_field_t on replay_channel, or the LCM input cannot be subscribed.
+  /// A replay skips (and counts) malformed events, never sleeps more than
+  /// kMaxReplayPauseS for a gap in the log's times, and stops within
+  /// 50 ms of `stop`.
   int run(const std::atomic<bool>& stop);
 
   ServerTotals totals() const;
