@@ -168,7 +168,6 @@ TEST(FrameStream, TheHostRefusesAWordAtTheLimitOfItsResolution) {
     std::uint16_t low, high, zero;
   };
   const Case cases[] = {{0, 0x8000, 0x7FFF, 0}, {1, 0x8000, 0x7FFF, 0}, {2, 0, 0xFFFF, 32768}, {3, 0, 0x7FFF, 16384}};
-  std::uint64_t saturated = 0;
   for (const Case& c : cases) {
     for (int axis = 0; axis < 3; ++axis) {
       for (std::uint16_t limit : {c.low, c.high}) {
@@ -181,7 +180,6 @@ TEST(FrameStream, TheHostRefusesAWordAtTheLimitOfItsResolution) {
                     std::isnan(s.data().field_T[0][2]));
         EXPECT_EQ(s.stats().samples_saturated, 1u);
         EXPECT_EQ(s.stats().sensor_errors, 0u);
-        ++saturated;
         // One count inside the range is a reading: (limit -/+ 1 - zero) counts.
         w[axis] = static_cast<std::uint16_t>(limit == c.low ? c.low + 1 : c.high - 1);
         FrameStream t;
@@ -194,7 +192,6 @@ TEST(FrameStream, TheHostRefusesAWordAtTheLimitOfItsResolution) {
       }
     }
   }
-  EXPECT_EQ(saturated, 4u * 3u * 2u);
   // The board's own flag is honoured even when the words look fine.
   FrameStream s;
   feed(s, one_sensor_frame(6, 0, 10, 20, 30));

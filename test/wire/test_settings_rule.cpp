@@ -13,7 +13,7 @@
 namespace {
 
 TEST(SettingsRule, SetupAndWireAgreeOverEveryCombination) {
-  int agreed = 0, allowed = 0;
+  int allowed = 0;  // by the setup rule, against the closed-form count below
   for (int g = 0; g <= 8; ++g) {
     for (int h = 0; h < 16; ++h) {
       for (int rx = 0; rx <= 4; ++rx) {
@@ -30,7 +30,6 @@ TEST(SettingsRule, SetupAndWireAgreeOverEveryCombination) {
                 ASSERT_EQ(by_setup, ballchain_wire_settings_allowed(&wire) != 0)
                     << "GAIN_SEL " << g << " HALLCONF " << h << " RES " << rx << ry << rz << " OSR " << osr
                     << " DIG_FILT " << df << ": setup says '" << ballchain::sensor_settings_problem(setup) << "'";
-                ++agreed;
                 allowed += by_setup;
               }
             }
@@ -39,7 +38,6 @@ TEST(SettingsRule, SetupAndWireAgreeOverEveryCombination) {
       }
     }
   }
-  EXPECT_EQ(agreed, 9 * 16 * 125 * 5 * 9);
   EXPECT_EQ(allowed, 8 * 64 * 29);
 }
 

@@ -300,7 +300,7 @@ bool datasheet_allows(int gain, int hallconf, int rx, int ry, int rz, int osr, i
 }
 
 TEST(WireSettings, AllowedIsTheDatasheetRuleOverEveryCombination) {
-  int allowed = 0, total = 0;
+  int accepted = 0;  // by the code under test, against a closed-form count below
   for (int g = 0; g <= 8; ++g) {
     for (int h = 0; h < 16; ++h) {
       for (int rx = 0; rx <= 4; ++rx) {
@@ -316,8 +316,7 @@ TEST(WireSettings, AllowedIsTheDatasheetRuleOverEveryCombination) {
                 ASSERT_EQ(ballchain_wire_settings_allowed(&s) != 0, expected)
                     << "GAIN_SEL " << g << " HALLCONF " << h << " RES " << rx << ry << rz << " OSR " << osr
                     << " DIG_FILT " << df;
-                allowed += expected;
-                ++total;
+                accepted += ballchain_wire_settings_allowed(&s) != 0;
               }
             }
           }
@@ -326,8 +325,7 @@ TEST(WireSettings, AllowedIsTheDatasheetRuleOverEveryCombination) {
     }
   }
   // 8 gains x 64 RES x (32 - 3) OSR/DIG_FILT pairs at HALLCONF 0xC only.
-  EXPECT_EQ(allowed, 8 * 64 * 29);
-  EXPECT_EQ(total, 9 * 16 * 125 * 5 * 9);
+  EXPECT_EQ(accepted, 8 * 64 * 29);
   // The address does not matter (0 = every sensor).
   const ballchain_wire_settings_t all{0, 7, 0x0C, 0, 0, 0, 0, 2};
   EXPECT_EQ(ballchain_wire_settings_allowed(&all), 1);
