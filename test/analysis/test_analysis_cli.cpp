@@ -401,7 +401,9 @@ TEST(TareCli, RefusesAChainPresentOrSaturatedTareUnlessForced) {
     const CliRun forced = run("tare --setup " + kConfigI + " --data " + csv + " --out " + out + " --force");
     ASSERT_EQ(forced.code, 0) << variant << ": " << forced.err;
     // A dropped reading never becomes the offset (1e308 gave 2e+306).
-    if (variant > 0) EXPECT_LT(load_setup(out).sensors[1].offset_T.cwiseAbs().maxCoeff(), 1e-3) << variant;
+    if (variant > 0) {
+      EXPECT_LT(load_setup(out).sensors[1].offset_T.cwiseAbs().maxCoeff(), 1e-3) << variant;
+    }
   }
   std::remove(csv.c_str());
   std::remove(out.c_str());
