@@ -29,32 +29,53 @@
 #include "ballchain/wire.h"
 #include "field_source.hpp"
 
-TEST(SimavrTool, PrintsItsPtyFirstAndStreamsFramesThere) {
-  const std::string cmd = std::string(BALLCHAIN_SIMAVR_TOOL) + " --setup " + BALLCHAIN_CALIB_DIR +
-                          "/paper_config_I.yaml --phi-deg 0 --psi-deg 45 --noise-uT 0.5 --duration-s 3";
+namespace {
+
+// The tool started with the command line `cmd` (stdout to a pipe); the first
+// line it prints names its pty, opened raw here. ASSERTs inside: call it
+// through ASSERT_NO_FATAL_FAILURE.
+struct RunningTool {
+  pid_t pid = -1;
+  FILE* out = nullptr;
+  int fd = -1;
+};
+
+void start_tool(const std::string& cmd, RunningTool* tool) {
   int pipefd[2];
   ASSERT_EQ(pipe(pipefd), 0);
-  const pid_t pid = fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
+  tool->pid = fork();
+  ASSERT_GE(tool->pid, 0);
+  if (tool->pid == 0) {
     dup2(pipefd[1], 1);
     close(pipefd[0]);
     execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
     _exit(127);
   }
   close(pipefd[1]);
-  FILE* out = fdopen(pipefd[0], "r");
+  tool->out = fdopen(pipefd[0], "r");
   char line[512] = {0};
-  ASSERT_NE(fgets(line, sizeof line, out), nullptr);
-  std::string first(line);
+  ASSERT_NE(fgets(line, sizeof line, tool->out), nullptr);
+  const std::string first(line);
   ASSERT_EQ(first.rfind("pty: ", 0), 0u) << first;
   const std::string path = first.substr(5, first.find('\n') - 5);
-  const int fd = open(path.c_str(), O_RDWR | O_NOCTTY);
-  ASSERT_GE(fd, 0) << path;
+  tool->fd = open(path.c_str(), O_RDWR | O_NOCTTY);
+  ASSERT_GE(tool->fd, 0) << path;
   termios tio;
-  tcgetattr(fd, &tio);
+  tcgetattr(tool->fd, &tio);
   cfmakeraw(&tio);
-  tcsetattr(fd, TCSANOW, &tio);
+  tcsetattr(tool->fd, TCSANOW, &tio);
+}
+
+}  // namespace
+
+TEST(SimavrTool, PrintsItsPtyFirstAndStreamsFramesThere) {
+  const std::string cmd = std::string(BALLCHAIN_SIMAVR_TOOL) + " --setup " + BALLCHAIN_CALIB_DIR +
+                          "/paper_config_I.yaml --phi-deg 0 --psi-deg 45 --noise-uT 0.5 --duration-s 3";
+  RunningTool tool;
+  ASSERT_NO_FATAL_FAILURE(start_tool(cmd, &tool));
+  const pid_t pid = tool.pid;
+  FILE* out = tool.out;
+  const int fd = tool.fd;
 
   std::vector<uint8_t> buf(BALLCHAIN_WIRE_MAX_PAYLOAD);
   ballchain_wire_decoder_t dec;
@@ -127,29 +148,11 @@ TEST(SimavrTool, SweepBendsTheChainLikeBallchainSim) {
   ASSERT_EQ(setup.num_sensors(), 4);
   ballchain::ShapeEstimator<12> estimator(ballchain::rig_model(setup));
 
-  int pipefd[2];
-  ASSERT_EQ(pipe(pipefd), 0);
-  const pid_t pid = fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    dup2(pipefd[1], 1);
-    close(pipefd[0]);
-    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
-    _exit(127);
-  }
-  close(pipefd[1]);
-  FILE* out = fdopen(pipefd[0], "r");
-  char line[512] = {0};
-  ASSERT_NE(fgets(line, sizeof line, out), nullptr);
-  const std::string first(line);
-  ASSERT_EQ(first.rfind("pty: ", 0), 0u) << first;
-  const std::string path = first.substr(5, first.find('\n') - 5);
-  const int fd = open(path.c_str(), O_RDWR | O_NOCTTY);
-  ASSERT_GE(fd, 0) << path;
-  termios tio;
-  tcgetattr(fd, &tio);
-  cfmakeraw(&tio);
-  tcsetattr(fd, TCSANOW, &tio);
+  RunningTool tool;
+  ASSERT_NO_FATAL_FAILURE(start_tool(cmd, &tool));
+  const pid_t pid = tool.pid;
+  FILE* out = tool.out;
+  const int fd = tool.fd;
 
   std::vector<uint8_t> buf(BALLCHAIN_WIRE_MAX_PAYLOAD);
   ballchain_wire_decoder_t dec;
