@@ -24,6 +24,9 @@ option(BALLCHAIN_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(BALLCHAIN_BUILD_APPS "Build the command-line tools" ON)
 option(BALLCHAIN_BUILD_HOST_IO "Build serial I/O, LCM adapters and the daemon" ON)
 option(BALLCHAIN_BUILD_FIRMWARE "Build the Arduino firmware and the simavr board" ON)
+# The nanobind module of the Python package (`pip install .` turns it on,
+# with the options above off: pyproject.toml).
+option(BALLCHAIN_BUILD_PYTHON "Build the Python module (python/)" OFF)
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
@@ -99,6 +102,10 @@ foreach(optional_dir src/wire firmware sim src/io src/lcm src/server apps/ballch
     add_subdirectory(${optional_dir})
   endif()
 endforeach()
+
+if(BALLCHAIN_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
 
 if(BALLCHAIN_BUILD_TESTS)
   enable_testing()

@@ -2,8 +2,10 @@
 # SPDX-License-Identifier: BSD-3-Clause
 """Prints the shape estimates of ballchain_server (channel BALLCHAIN_SHAPE).
 
-A short example of an LCM subscriber in Python, with the types lcm-gen
-writes into the build tree (build/release/src/lcm/gen/python/ballchain).
+A short example of an LCM subscriber in Python, with the messages of
+`ballchain.msg`: from the Python package (`pip install .`) when installed,
+else the ones lcm-gen writes into the build tree
+(build/release/src/lcm/gen/python/ballchain/msg, see --types).
 A channel whose name ends in RAW or STATUS is decoded as raw_field_t
 (sequence, per-sensor status, 6 = saturated, 7 = no sample, and how long
 before the frame's close each conversion ended) or status_t (counters,
@@ -11,11 +13,11 @@ samples_saturated). A shape's latency runs from its measurement (utime: the
 end of conversion of the sensors used, board clock mapped to host time) to
 its publication.
 
-Debian has no python3-lcm package, so when the `lcm` module is not
-installed this script receives LCM's UDP multicast itself: a message
-shorter than ~1.4 kB (shape_t is ~0.4 kB) is one datagram, "LC02", a
-sequence number, the channel name, NUL, then the encoded message. With
-the `lcm` module (built from LCM's sources) it uses lcm.LCM instead.
+Debian has no python3-lcm package; `pip install lcm` provides the `lcm`
+module, and with it this script uses lcm.LCM. Without it the script
+receives LCM's UDP multicast itself: a message shorter than ~1.4 kB
+(shape_t is ~0.4 kB) is one datagram, "LC02", a sequence number, the
+channel name, NUL, then the encoded message.
 
   scripts/print_shapes.py [--lcm-url udpm://239.255.76.67:7667?ttl=0]
                           [--channel BALLCHAIN_SHAPE] [--rate-hz 5] [--count N]
@@ -39,11 +41,11 @@ def main():
     p.add_argument("--rate-hz", type=float, default=5.0, help="at most this many lines per second (0: every message)")
     p.add_argument("--count", type=int, default=0, help="exit after printing this many lines")
     p.add_argument("--types", default=os.path.join(ROOT, "build/release/src/lcm/gen/python"),
-                   help="directory holding the generated package `ballchain`")
+                   help="directory holding ballchain/msg, used when the ballchain package is not installed")
     args = p.parse_args()
-    sys.path.insert(0, args.types)
+    sys.path.append(args.types)  # after site-packages: an installed ballchain package wins
     try:
-        from ballchain import raw_field_t, shape_t, status_t
+        from ballchain.msg import raw_field_t, shape_t, status_t
     except ImportError:
         sys.exit("print_shapes.py: no generated types in %s (build first: cmake --preset release && "
                  "cmake --build --preset release, or pass --types)" % args.types)

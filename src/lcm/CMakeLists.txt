@@ -2,7 +2,9 @@
 # ballchain::lcm: the LCM side of the host. Message types generated from
 # lcmtypes/ballchain/*.lcm into the build tree (C++ headers; Python modules
 # for scripts; a jar of Java classes for lcm-spy when javac exists), the
-# adapters between ballchain types and messages (convert.cpp). The daemon's
+# adapters between ballchain types and messages (convert.cpp). The Python
+# messages are the package ballchain.msg (cmake/ballchainLcmPython.cmake), as
+# in the Python package (python/). The daemon's
 # engine is ballchain::server (src/server), above this layer.
 #
 # Debian's LCM 1.3.1 ships no CMake config: pkg-config `lcm` (needs glib's
@@ -28,24 +30,24 @@ set(types_dir ${PROJECT_SOURCE_DIR}/lcmtypes/ballchain)
 set(gen_dir ${CMAKE_CURRENT_BINARY_DIR}/gen)
 set(lcm_files "")
 set(cpp_headers "")
-set(py_files ${gen_dir}/python/ballchain/__init__.py)
 set(java_files "")
 foreach(t ${BALLCHAIN_LCM_TYPES})
   list(APPEND lcm_files ${types_dir}/${t}.lcm)
   list(APPEND cpp_headers ${gen_dir}/cpp/ballchain/${t}.hpp)
-  list(APPEND py_files ${gen_dir}/python/ballchain/${t}.py)
   list(APPEND java_files ${gen_dir}/java/ballchain/${t}.java)
 endforeach()
 add_custom_command(
-  OUTPUT ${cpp_headers} ${py_files}
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${gen_dir}/cpp ${gen_dir}/python
+  OUTPUT ${cpp_headers}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${gen_dir}/cpp
   COMMAND ${BALLCHAIN_LCM_GEN} --cpp --cpp-hpath ${gen_dir}/cpp ${lcm_files}
-  COMMAND ${BALLCHAIN_LCM_GEN} --python --ppath ${gen_dir}/python ${lcm_files}
   DEPENDS ${lcm_files}
-  COMMENT "lcm-gen: C++ and Python types of package ballchain"
+  COMMENT "lcm-gen: C++ types of package ballchain"
   VERBATIM)
+include(${PROJECT_SOURCE_DIR}/cmake/ballchainLcmPython.cmake)
+ballchain_lcm_python_messages(${gen_dir}/python ${BALLCHAIN_LCM_GEN} py_files ${lcm_files})
 add_custom_target(ballchain_lcmtypes_gen DEPENDS ${cpp_headers} ${py_files})
-set(BALLCHAIN_LCM_PYTHON_DIR ${gen_dir}/python CACHE INTERNAL "Generated Python LCM types")
+# The directory to put on sys.path for `import ballchain.msg` (build tree).
+set(BALLCHAIN_LCM_PYTHON_DIR ${gen_dir}/python CACHE INTERNAL "Generated Python LCM types (ballchain.msg)")
 
 # Java types for lcm-spy: one jar, when a JDK is present.
 find_program(BALLCHAIN_JAVAC javac)
@@ -83,14 +85,15 @@ target_link_libraries(ballchain_lcm PUBLIC ballchain::core ballchain::io PkgConf
 target_compile_options(ballchain_lcm PRIVATE ${BALLCHAIN_WARNINGS})
 
 # Installed: the library, its headers and the generated C++ message headers
-# (ballchain/*_t.hpp), the .lcm files, the Python messages
-# (share/ballchain/python, for PYTHONPATH) and the jar for lcm-spy.
+# (ballchain/*_t.hpp), the .lcm files, the Python messages (ballchain.msg
+# under share/ballchain/python, for PYTHONPATH when the Python package is not
+# installed) and the jar for lcm-spy.
 set_target_properties(ballchain_lcm PROPERTIES EXPORT_NAME lcm)
 install(TARGETS ballchain_lcm EXPORT ballchainTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(FILES ${cpp_headers} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ballchain)
 install(FILES ${lcm_files} DESTINATION ${CMAKE_INSTALL_DATADIR}/ballchain/lcmtypes)
-install(FILES ${py_files} DESTINATION ${CMAKE_INSTALL_DATADIR}/ballchain/python/ballchain)
+install(FILES ${py_files} DESTINATION ${CMAKE_INSTALL_DATADIR}/ballchain/python/ballchain/msg)
 if(BALLCHAIN_LCM_TYPES_JAR)
   install(FILES ${BALLCHAIN_LCM_TYPES_JAR} DESTINATION ${CMAKE_INSTALL_DATADIR}/ballchain/java)
 endif()

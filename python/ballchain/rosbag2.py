@@ -1,0 +1,200 @@
+# SPDX-License-Identifier: BSD-3-Clause
+"""Converts a recorded LCM log of ballchain_server into a ROS 2 bag.
+
+    python -m ballchain.rosbag2 RUN.lcmlog OUT_DIR [--prefix BALLCHAIN] [--setup FILE]
+
+Standard messages only, so rviz2, Foxglove and `ros2 bag` read the bag with
+no ballchain package:
+
+  PREFIX_RAW          /ballchain/<sensor>/field   sensor_msgs/msg/MagneticField, one topic per
+                                                  sensor (frame ballchain_<sensor>); covariance
+                                                  from --setup's noise, else zero (unknown)
+  PREFIX_SHAPE        /ballchain/balls            geometry_msgs/msg/PoseArray (frame world)
+                      /ballchain/tip              geometry_msgs/msg/PoseWithCovarianceStamped:
+                                                  position covariance = tip_cov_m2; orientation
+                                                  not estimated (identity, variance 1e6 rad^2)
+  PREFIX_SHAPE_FRAME  /ballchain/frame/balls, /ballchain/frame/tip   the per-frame estimate
+  PREFIX_TRUTH        /ballchain/truth/balls, /ballchain/truth/tip   a simulated board's truth
+  PREFIX_STATUS       /diagnostics                diagnostic_msgs/msg/DiagnosticArray: every
+                                                  status_t counter as a key-value
+
+Header stamps are the messages' own utime (the measurement time); the bag's
+receive times are the log's. Shapes of status unknown covariance (-1 on the
+diagonal) keep it: a consumer must not draw them. Needs `pip install
+ballchain[ros]` (the rosbags and lcm packages). Exit status 0, 1 when the
+log cannot be read or holds no ballchain channel, 2 on bad arguments.
+"""
+import argparse
+import math
+import os
+import shutil
+import sys
+
+from ballchain.msg import raw_field_t, shape_t, status_t
+
+ORIENTATION_VARIANCE_RAD2 = 1e6  # "not estimated"
+STATUS_CHANNEL_SUFFIX = "_STATUS"
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+class _Messages:
+    """ballchain messages -> ROS 2 message objects of one typestore."""
+
+    def __init__(self, typestore, sensor_names, sensor_noise_T):
+        self.ts = typestore
+        self.sensor_names = sensor_names
+        self.sensor_noise_T = sensor_noise_T
+        t = typestore.types
+        self.Time = t["builtin_interfaces/msg/Time"]
+        self.Header = t["std_msgs/msg/Header"]
+        self.Vector3 = t["geometry_msgs/msg/Vector3"]
+        self.Point = t["geometry_msgs/msg/Point"]
+        self.Quaternion = t["geometry_msgs/msg/Quaternion"]
+        self.Pose = t["geometry_msgs/msg/Pose"]
+        self.PoseArray = t["geometry_msgs/msg/PoseArray"]
+        self.PoseWithCovariance = t["geometry_msgs/msg/PoseWithCovariance"]
+        self.PoseWithCovarianceStamped = t["geometry_msgs/msg/PoseWithCovarianceStamped"]
+        self.MagneticField = t["sensor_msgs/msg/MagneticField"]
+        self.DiagnosticArray = t["diagnostic_msgs/msg/DiagnosticArray"]
+        self.DiagnosticStatus = t["diagnostic_msgs/msg/DiagnosticStatus"]
+        self.KeyValue = t["diagnostic_msgs/msg/KeyValue"]
+
+    def header(self, utime, frame_id):
+        sec, usec = divmod(int(utime), 1_000_000)
+        return self.Header(stamp=self.Time(sec=sec, nanosec=usec * 1000), frame_id=frame_id)
+
+    def sensor_name(self, j):
+        return self.sensor_names[j] if j < len(self.sensor_names) else "s%d" % j
+
+    def fields(self, raw):
+        """(sensor name, MagneticField) per sensor with a reading."""
+        import numpy as np
+        out = []
+        for j in range(raw.num_sensors):
+            b = raw.field_T[j]
+            if not all(math.isfinite(x) for x in b):
+                continue  # a missing or saturated sensor: no message rather than NaN
+            cov = np.zeros(9)
+            if j < len(self.sensor_noise_T):
+                cov[[0, 4, 8]] = np.square(self.sensor_noise_T[j])
+            utime = raw.sample_utime[j] if raw.sample_utime[j] > 0 else raw.utime
+            name = self.sensor_name(j)
+            out.append((name, self.MagneticField(header=self.header(utime, "ballchain_" + name),
+                                                 magnetic_field=self.Vector3(x=b[0], y=b[1], z=b[2]),
+                                                 magnetic_field_covariance=cov)))
+        return out
+
+    def _pose(self, p):
+        return self.Pose(position=self.Point(x=p[0], y=p[1], z=p[2]),
+                         orientation=self.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+
+    def balls(self, shape):
+        return self.PoseArray(header=self.header(shape.utime, "world"),
+                              poses=[self._pose(p) for p in shape.ball_m[:shape.num_balls]])
+
+    def tip(self, shape):
+        import numpy as np
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = np.array(shape.tip_cov_m2)
+        cov[3, 3] = cov[4, 4] = cov[5, 5] = ORIENTATION_VARIANCE_RAD2
+        return self.PoseWithCovarianceStamped(
+            header=self.header(shape.utime, "world"),
+            pose=self.PoseWithCovariance(pose=self._pose(shape.tip_m), covariance=cov.ravel()))
+
+    def diagnostics(self, status):
+        values = [self.KeyValue(key=name, value=str(getattr(status, name))) for name in status.__slots__]
+        level = 0 if status.device_connected else 2  # OK / ERROR (diagnostic_msgs levels)
+        message = "connected" if status.device_connected else "device not connected"
+        return self.DiagnosticArray(
+            header=self.header(status.utime, ""),
+            status=[self.DiagnosticStatus(level=level, name="ballchain_server", message=message,
+                                          hardware_id=status.device, values=values)])
+
+
+def convert(log_path, out_dir, prefix="BALLCHAIN", setup=None):
+    """Writes the bag; returns {topic: message count}. ValueError for an unreadable log."""
+    import lcm
+    from rosbags.rosbag2 import Writer
+
+    try:
+        log = lcm.EventLog(log_path, "r")
+    except (IOError, OSError, ValueError) as e:
+        raise ValueError("%s: cannot open the LCM log (%s)" % (log_path, e))
+    names = [s["name"] for s in setup.sensors] if setup is not None else []
+    noise = [s["noise_T"] for s in setup.sensors] if setup is not None else []
+    ts = _typestore()
+    msgs = _Messages(ts, names, noise)
+    shape_topics = {prefix + "_SHAPE": "/ballchain", prefix + "_SHAPE_FRAME": "/ballchain/frame",
+                    prefix + "_TRUTH": "/ballchain/truth"}
+    counts, connections = {}, {}
+    writer = Writer(out_dir, version=8)
+    writer.open()
+    try:
+        def write(topic, msg, timestamp_us):
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=ts)
+            writer.write(connections[topic], int(timestamp_us) * 1000, ts.serialize_cdr(msg, msg.__msgtype__))
+            counts[topic] = counts.get(topic, 0) + 1
+
+        for event in log:
+            try:
+                if event.channel == prefix + "_RAW":
+                    for name, field in msgs.fields(raw_field_t.decode(event.data)):
+                        write("/ballchain/%s/field" % name, field, event.timestamp)
+                elif event.channel in shape_topics:
+                    shape = shape_t.decode(event.data)
+                    base = shape_topics[event.channel]
+                    write(base + "/balls", msgs.balls(shape), event.timestamp)
+                    write(base + "/tip", msgs.tip(shape), event.timestamp)
+                elif event.channel == prefix + STATUS_CHANNEL_SUFFIX:
+                    write("/diagnostics", msgs.diagnostics(status_t.decode(event.data)), event.timestamp)
+            except ValueError:
+                counts["(undecodable events)"] = counts.get("(undecodable events)", 0) + 1
+    except (IOError, OSError) as e:
+        raise ValueError("%s: not a readable LCM log (%s)" % (log_path, e))
+    finally:
+        writer.close()
+        log.close()
+    return counts
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m ballchain.rosbag2",
+                                description="Converts a ballchain LCM log (RAW, SHAPE, STATUS) into a ROS 2 bag.")
+    p.add_argument("log", help="the LCM log (lcm-logger's, or ballchain_server --log)")
+    p.add_argument("out_dir", help="the bag folder to create (must not exist)")
+    p.add_argument("--prefix", default="BALLCHAIN", help="channel prefix of the server (default BALLCHAIN)")
+    p.add_argument("--setup", help="setup file: sensor names and the field covariance from its noise")
+    args = p.parse_args(argv)
+    try:
+        import lcm  # noqa: F401
+        import rosbags  # noqa: F401
+    except ImportError as e:
+        sys.exit("ballchain.rosbag2: %s (pip install 'ballchain[ros]')" % e)
+    if os.path.exists(args.out_dir):
+        p.error("%s exists; the bag folder must be new" % args.out_dir)
+    setup = None
+    try:
+        if args.setup:
+            import ballchain
+            setup = ballchain.load_setup(args.setup)
+        counts = convert(args.log, args.out_dir, args.prefix, setup)
+    except ValueError as e:
+        print("ballchain.rosbag2: %s" % e, file=sys.stderr)
+        return 1
+    if not any(topic.startswith("/") for topic in counts):
+        shutil.rmtree(args.out_dir, ignore_errors=True)  # ours: it did not exist before
+        print("ballchain.rosbag2: %s holds no %s_RAW, _SHAPE or _STATUS events" % (args.log, args.prefix),
+              file=sys.stderr)
+        return 1
+    for topic in sorted(counts):
+        print("%8d  %s" % (counts[topic], topic))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

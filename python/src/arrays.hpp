@@ -1,0 +1,45 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Arrays in: any array-like (a float64 NumPy array without a copy, else
+// anything numpy.asarray takes: lists, tuples, other dtypes), checked for
+// shape (and finiteness where NaN has no meaning) with a ValueError that
+// names the argument. nanobind's own casters raise TypeError for a wrong
+// shape and take no lists; the API promises ValueError with the reason.
+#pragma once
+
+#include <nanobind/nanobind.h>
+
+#include <Eigen/Core>
+#include <initializer_list>
+#include <string>
+#include <vector>
+
+namespace ballchain::python {
+
+namespace nb = nanobind;
+
+/// Whether NaN / inf may appear: a field sample's NaN is a dropped channel
+/// (the estimator's convention), a shape or a time must be finite.
+enum class Finite { kRequired, kAllowNaN };
+
+/// Reads a 1-D argument of `size` entries into `out` (resized only when the
+/// size differs: no allocation on a hot path that reuses `out`).
+void read_vector(nb::handle obj, const char* name, Eigen::Index size, Finite finite, Eigen::VectorXd& out);
+inline Eigen::VectorXd vector_arg(nb::handle obj, const char* name, Eigen::Index size, Finite finite) {
+  Eigen::VectorXd out;
+  read_vector(obj, name, size, finite, out);
+  return out;
+}
+
+/// A 2-D argument of shape (rows, cols), -1 for any (rows >= 1), as a
+/// row-major matrix (each row one sample).
+using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+RowMatrix matrix_arg(nb::handle obj, const char* name, Eigen::Index rows, Eigen::Index cols, Finite finite);
+
+/// Arrays out: a float64 NumPy array of `shape` that owns `values`
+/// (row-major), for results with more than two axes.
+nb::object numpy_array(std::vector<double>&& values, std::initializer_list<size_t> shape);
+
+/// A ValueError: "name: problem".
+[[noreturn]] void raise_value_error(const char* name, const std::string& problem);
+
+}  // namespace ballchain::python

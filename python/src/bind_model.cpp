@@ -1,0 +1,116 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// FieldModel: the chain's field at the sensors, its Jacobian, the chain's
+// shape; the (phi, psi) <-> gamma maps.
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/pair.h>
+
+#include "arrays.hpp"
+#include "ballchain/chain_kinematics.hpp"
+#include "ballchain/field_model.hpp"
+#include "ballchain/setup.hpp"
+#include "bindings.hpp"
+
+namespace ballchain::python {
+
+using namespace nb::literals;
+
+/// FieldModel with what it needs to give the balls' moments too (for
+/// comparisons with other field codes, such as magpylib's spheres).
+class PyFieldModel : public FieldModel {
+ public:
+  explicit PyFieldModel(const RigModel& rig)
+      : FieldModel(rig),
+        ball_diameter_m_(rig.chain.ball_diameter_m),
+        world_R_base_(rig.world_T_base.linear()),
+        moment_Am2_(rig.chain.moment_Am2) {}
+
+  /// Ball moments mu_k t_k, world frame, A m^2: (num_balls, 3).
+  RowMatrix moments_Am2(const Eigen::Vector2d& gamma) const {
+    RowMatrix out(num_balls(), 3);
+    walk_chain<double>(gamma, num_balls(), ball_diameter_m_, world_R_base_, false,
+                       [&](int k, const ChainPoint<double>& point) {
+                         out.row(k - 1) = moment_Am2_[k - 1] * point.t.transpose();
+                       });
+    return out;
+  }
+
+ private:
+  double ball_diameter_m_;
+  Eigen::Matrix3d world_R_base_;
+  std::vector<double> moment_Am2_;
+};
+
+const FieldModel& field_model_of(nb::handle model) { return nb::cast<const PyFieldModel&>(model); }
+
+namespace {
+
+Eigen::Vector2d gamma_arg(nb::handle gamma) { return vector_arg(gamma, "gamma", 2, Finite::kRequired); }
+
+nb::object field(const PyFieldModel& model, nb::handle gamma_obj, bool jacobian) {
+  const Eigen::Vector2d gamma = gamma_arg(gamma_obj);
+  if (!jacobian) return nb::cast(model.field_T(gamma));
+  Eigen::MatrixXd J;
+  Eigen::VectorXd q = model.field_T(gamma, J);
+  return nb::make_tuple(std::move(q), std::move(J));
+}
+
+RowMatrix field_batch(const PyFieldModel& model, nb::handle gammas_obj) {
+  const RowMatrix gammas = matrix_arg(gammas_obj, "gammas", -1, 2, Finite::kRequired);
+  RowMatrix q(gammas.rows(), model.num_channels());
+  nb::gil_scoped_release release;
+  Eigen::VectorXd q_row(model.num_channels());
+  for (Eigen::Index i = 0; i < gammas.rows(); ++i) {
+    model.evaluate(Eigen::Vector2d(gammas.row(i).transpose()), q_row);
+    q.row(i) = q_row.transpose();
+  }
+  return q;
+}
+
+nb::object tip(const PyFieldModel& model, nb::handle gamma_obj, bool jacobian) {
+  const Eigen::Vector2d gamma = gamma_arg(gamma_obj);
+  if (!jacobian) return nb::cast(model.tip_m(gamma));
+  Eigen::Matrix<double, 3, 2> J;
+  Eigen::Vector3d p = model.tip_m(gamma, J);
+  return nb::make_tuple(p, J);
+}
+
+}  // namespace
+
+void bind_model(nb::module_& m) {
+  nb::class_<PyFieldModel>(m, "FieldModel",
+                           "The chain's field at the sensors as a function of its shape gamma (rad, (2,)), with "
+                           "the analytic Jacobian; the ball centres and the tip.")
+      .def("__init__", [](PyFieldModel* self, const Setup& setup) { new (self) PyFieldModel(rig_model(setup)); },
+           "setup"_a)
+      .def("field", &field, "gamma"_a, "jacobian"_a = false,
+           "q(gamma), tesla, in each sensor's frame ((3 m,)); with jacobian=True the tuple (q, J), J = dq/dgamma "
+           "(3 m, 2).")
+      .def("field_batch", &field_batch, "gammas"_a,
+           "q for each row of gammas (n, 2): (n, 3 m), computed without the GIL.")
+      .def("tip", &tip, "gamma"_a, "jacobian"_a = false,
+           "The tip (last ball's centre), world frame, m ((3,)); with jacobian=True (tip, dtip/dgamma (3, 2)).")
+      .def("balls",
+           [](const PyFieldModel& model, nb::handle gamma) {
+             return RowMatrix(model.ball_positions_m(gamma_arg(gamma)).transpose());
+           },
+           "gamma"_a, "Ball centres p_1..p_n, world frame, m: (num_balls, 3); the last is the tip.")
+      .def("moments",
+           [](const PyFieldModel& model, nb::handle gamma) { return model.moments_Am2(gamma_arg(gamma)); },
+           "gamma"_a, "Ball dipole moments, world frame, A m^2: (num_balls, 3), along the chain's tangent.")
+      // Lambdas, not &FieldModel::...: nanobind casts `self` to the bound class.
+      .def_prop_ro("num_balls", [](const PyFieldModel& model) { return model.num_balls(); })
+      .def_prop_ro("num_sensors", [](const PyFieldModel& model) { return model.num_sensors(); })
+      .def_prop_ro("num_channels", [](const PyFieldModel& model) { return model.num_channels(); })
+      .def_prop_ro("chain_length_m", [](const PyFieldModel& model) { return model.chain_length_m(); });
+
+  m.def("gamma_from_phi_psi", &gamma_from_phi_psi, "phi_rad"_a, "psi_rad"_a,
+        "gamma = psi (-sin phi, cos phi): psi the total bending angle, phi the bending plane.");
+  m.def("phi_psi_from_gamma",
+        [](nb::handle gamma_obj) {
+          const Eigen::Vector2d gamma = gamma_arg(gamma_obj);
+          return std::make_pair(phi_from_gamma(gamma), psi_from_gamma(gamma));
+        },
+        "gamma"_a, "(phi_rad, psi_rad) of gamma; phi in (-pi, pi], 0 for the straight chain.");
+}
+
+}  // namespace ballchain::python
