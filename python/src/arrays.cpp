@@ -48,9 +48,9 @@ void raise_value_error(const char* name, const std::string& problem) {
   throw nb::value_error((std::string(name) + ": " + problem).c_str());
 }
 
-void read_vector(nb::handle obj, const char* name, Eigen::Index size, Finite finite, Eigen::VectorXd& out) {
+void read_vector(ArrayLike array_like, const char* name, Eigen::Index size, Finite finite, Eigen::VectorXd& out) {
   nb::object keep_alive;
-  const Float64Array a = as_float64(obj, name, keep_alive);
+  const Float64Array a = as_float64(array_like.obj, name, keep_alive);
   if (a.ndim() != 1 || static_cast<Eigen::Index>(a.shape(0)) != size) {
     raise_value_error(name, "expected shape (" + std::to_string(size) + ",), got " + shape_string(a));
   }
@@ -65,9 +65,9 @@ nb::object numpy_array(std::vector<double>&& values, std::initializer_list<size_
   return nb::cast(nb::ndarray<nb::numpy, double>(owned->data(), shape.size(), shape.begin(), owner));
 }
 
-RowMatrix matrix_arg(nb::handle obj, const char* name, Eigen::Index rows, Eigen::Index cols, Finite finite) {
+RowMatrix matrix_arg(ArrayLike array_like, const char* name, Eigen::Index rows, Eigen::Index cols, Finite finite) {
   nb::object keep_alive;
-  const Float64Array a = as_float64(obj, name, keep_alive);
+  const Float64Array a = as_float64(array_like.obj, name, keep_alive);
   const auto dim = [](Eigen::Index d, const char* any) { return d < 0 ? std::string(any) : std::to_string(d); };
   const std::string want = "(" + dim(rows, "n") + ", " + dim(cols, "m") + ")";
   if (a.ndim() != 2 || (cols >= 0 && static_cast<Eigen::Index>(a.shape(1)) != cols) ||

@@ -11,6 +11,7 @@
 #include "ballchain/analysis.hpp"
 #include "ballchain/calibration.hpp"
 #include "bindings.hpp"
+#include "py_field_model.hpp"
 
 namespace ballchain::python {
 
@@ -76,7 +77,7 @@ nb::dict sensitivity(const Setup& setup, const std::vector<double>& noise_pct, i
 }
 
 // Frames (n, 3 m) as the vectors the calibration takes; NaN is a missing reading.
-std::vector<Eigen::VectorXd> frame_rows(const Setup& setup, nb::handle frames_obj) {
+std::vector<Eigen::VectorXd> frame_rows(const Setup& setup, ArrayLike frames_obj) {
   const RowMatrix frames = matrix_arg(frames_obj, "frames", -1, setup.num_channels(), Finite::kAllowNaN);
   std::vector<Eigen::VectorXd> out(frames.rows());
   for (Eigen::Index i = 0; i < frames.rows(); ++i) out[i] = frames.row(i).transpose();
@@ -89,7 +90,7 @@ RowMatrix rows_of(const std::vector<Eigen::Vector3d>& v) {
   return out;
 }
 
-nb::dict tare(const Setup& setup, nb::handle frames_obj, double max_spread_ratio) {
+nb::dict tare(const Setup& setup, ArrayLike frames_obj, double max_spread_ratio) {
   const std::vector<Eigen::VectorXd> frames = frame_rows(setup, frames_obj);
   const TareResult t = compute_tare(setup, frames);
   std::vector<Eigen::Vector3d> noise;
@@ -109,7 +110,7 @@ nb::dict tare(const Setup& setup, nb::handle frames_obj, double max_spread_ratio
   return d;
 }
 
-nb::dict calibrate(const Setup& setup, nb::handle gammas_obj, nb::handle frames_obj, const IdentifyOptions& options) {
+nb::dict calibrate(const Setup& setup, ArrayLike gammas_obj, ArrayLike frames_obj, const IdentifyOptions& options) {
   const std::vector<Eigen::VectorXd> frames = frame_rows(setup, frames_obj);
   const RowMatrix gammas = matrix_arg(gammas_obj, "gammas", static_cast<Eigen::Index>(frames.size()), 2, Finite::kRequired);
   std::vector<LabelledFrame> labelled(frames.size());
@@ -158,8 +159,8 @@ void bind_analysis(nb::module_& m) {
         "chi (% of sigma_min / sigma_max of dq/dgamma) over phi in [-180, 180], psi in [0, 180] deg: "
         "{'phi_deg', 'psi_deg', 'chi_pct'} arrays, psi-major.");
   m.def("observability_chi",
-        [](nb::handle model, nb::handle gamma) {
-          return observability_chi(field_model_of(model), vector_arg(gamma, "gamma", 2, Finite::kRequired));
+        [](const PyFieldModel& model, ArrayLike gamma) {
+          return observability_chi(model, vector_arg(gamma, "gamma", 2, Finite::kRequired));
         },
         "model"_a, "gamma"_a, "chi in [0, 1] at gamma.");
   m.def("sensitivity", &sensitivity, "setup"_a, "noise_pct"_a = std::vector<double>{0.0, 5.0, 10.0},

@@ -90,14 +90,14 @@ template <int N>
 class Estimator {
  public:
   explicit Estimator(const RigModel& rig) : estimator_(rig) {}
-  ShapeEstimate estimate(nb::handle q) { return estimator_.estimate(read(q)); }
-  ShapeEstimate track(nb::handle q) { return estimator_.track(read(q)); }
+  ShapeEstimate estimate(ArrayLike q) { return estimator_.estimate(read(q)); }
+  ShapeEstimate track(ArrayLike q) { return estimator_.track(read(q)); }
   int num_channels() const { return estimator_.num_channels(); }
   int grid_size() const { return estimator_.grid_size(); }
 
  private:
   // NaN is a dropped channel (the estimator's convention), so it passes.
-  const typename ShapeEstimator<N>::Channels& read(nb::handle q) {
+  const typename ShapeEstimator<N>::Channels& read(ArrayLike q) {
     read_vector(q, "q", estimator_.num_channels(), Finite::kAllowNaN, scratch_);
     q_ = scratch_;
     return q_;
@@ -110,10 +110,10 @@ class Estimator {
 class PyShapeEstimator {
  public:
   explicit PyShapeEstimator(const Setup& setup) : impl_(make(rig_model(setup))) {}
-  ShapeEstimate estimate(nb::handle q) {
+  ShapeEstimate estimate(ArrayLike q) {
     return std::visit([&](auto& e) { return e.estimate(q); }, impl_);
   }
-  ShapeEstimate track(nb::handle q) {
+  ShapeEstimate track(ArrayLike q) {
     return std::visit([&](auto& e) { return e.track(q); }, impl_);
   }
   int num_channels() const { return std::visit([](const auto& e) { return e.num_channels(); }, impl_); }
@@ -202,7 +202,7 @@ template <int N>
 class Filter {
  public:
   Filter(const RigModel& rig, const FilterOptions& options) : filter_(rig, options) {}
-  FilterResult update(nb::handle q, double t_s, std::uint64_t exclude) {
+  FilterResult update(ArrayLike q, double t_s, std::uint64_t exclude) {
     read_vector(q, "q", filter_.num_channels(), Finite::kAllowNaN, scratch_);
     q_ = scratch_;
     return FilterResult(filter_.update(q_, t_s, exclude));
@@ -219,7 +219,7 @@ class Filter {
 class PyShapeFilter {
  public:
   PyShapeFilter(const Setup& setup, const FilterOptions& options) : impl_(make(rig_model(setup), options)) {}
-  FilterResult update(nb::handle q, double t_s, std::uint64_t exclude) {
+  FilterResult update(ArrayLike q, double t_s, std::uint64_t exclude) {
     if (!std::isfinite(t_s)) raise_value_error("t_s", "not finite");
     return std::visit([&](auto& f) { return f.update(q, t_s, exclude); }, impl_);
   }
@@ -268,7 +268,7 @@ nb::dict run_dict(const std::vector<FilterEstimate>& run) {
   return d;
 }
 
-nb::dict filter_and_smooth_arrays(const Setup& setup, nb::handle q_obj, nb::handle t_obj, const FilterOptions& options) {
+nb::dict filter_and_smooth_arrays(const Setup& setup, ArrayLike q_obj, ArrayLike t_obj, const FilterOptions& options) {
   const RigModel rig = rig_model(setup);
   const RowMatrix q = matrix_arg(q_obj, "q", -1, rig.num_channels(), Finite::kAllowNaN);
   const Eigen::VectorXd t = vector_arg(t_obj, "t_s", q.rows(), Finite::kRequired);

@@ -9,44 +9,18 @@
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
 #include "bindings.hpp"
+#include "py_field_model.hpp"
 
 namespace ballchain::python {
 
 using namespace nb::literals;
 
-/// FieldModel with what it needs to give the balls' moments too (for
-/// comparisons with other field codes, such as magpylib's spheres).
-class PyFieldModel : public FieldModel {
- public:
-  explicit PyFieldModel(const RigModel& rig)
-      : FieldModel(rig),
-        ball_diameter_m_(rig.chain.ball_diameter_m),
-        world_R_base_(rig.world_T_base.linear()),
-        moment_Am2_(rig.chain.moment_Am2) {}
-
-  /// Ball moments mu_k t_k, world frame, A m^2: (num_balls, 3).
-  RowMatrix moments_Am2(const Eigen::Vector2d& gamma) const {
-    RowMatrix out(num_balls(), 3);
-    walk_chain<double>(gamma, num_balls(), ball_diameter_m_, world_R_base_, false,
-                       [&](int k, const ChainPoint<double>& point) {
-                         out.row(k - 1) = moment_Am2_[k - 1] * point.t.transpose();
-                       });
-    return out;
-  }
-
- private:
-  double ball_diameter_m_;
-  Eigen::Matrix3d world_R_base_;
-  std::vector<double> moment_Am2_;
-};
-
-const FieldModel& field_model_of(nb::handle model) { return nb::cast<const PyFieldModel&>(model); }
 
 namespace {
 
-Eigen::Vector2d gamma_arg(nb::handle gamma) { return vector_arg(gamma, "gamma", 2, Finite::kRequired); }
+Eigen::Vector2d gamma_arg(ArrayLike gamma) { return vector_arg(gamma, "gamma", 2, Finite::kRequired); }
 
-nb::object field(const PyFieldModel& model, nb::handle gamma_obj, bool jacobian) {
+nb::object field(const PyFieldModel& model, ArrayLike gamma_obj, bool jacobian) {
   const Eigen::Vector2d gamma = gamma_arg(gamma_obj);
   if (!jacobian) return nb::cast(model.field_T(gamma));
   Eigen::MatrixXd J;
@@ -54,7 +28,7 @@ nb::object field(const PyFieldModel& model, nb::handle gamma_obj, bool jacobian)
   return nb::make_tuple(std::move(q), std::move(J));
 }
 
-RowMatrix field_batch(const PyFieldModel& model, nb::handle gammas_obj) {
+RowMatrix field_batch(const PyFieldModel& model, ArrayLike gammas_obj) {
   const RowMatrix gammas = matrix_arg(gammas_obj, "gammas", -1, 2, Finite::kRequired);
   RowMatrix q(gammas.rows(), model.num_channels());
   nb::gil_scoped_release release;
@@ -66,7 +40,7 @@ RowMatrix field_batch(const PyFieldModel& model, nb::handle gammas_obj) {
   return q;
 }
 
-nb::object tip(const PyFieldModel& model, nb::handle gamma_obj, bool jacobian) {
+nb::object tip(const PyFieldModel& model, ArrayLike gamma_obj, bool jacobian) {
   const Eigen::Vector2d gamma = gamma_arg(gamma_obj);
   if (!jacobian) return nb::cast(model.tip_m(gamma));
   Eigen::Matrix<double, 3, 2> J;
@@ -83,19 +57,25 @@ void bind_model(nb::module_& m) {
       .def("__init__", [](PyFieldModel* self, const Setup& setup) { new (self) PyFieldModel(rig_model(setup)); },
            "setup"_a)
       .def("field", &field, "gamma"_a, "jacobian"_a = false,
+           nb::sig("def field(self, gamma: numpy.typing.ArrayLike, jacobian: bool = False) -> "
+                   "numpy.typing.NDArray[numpy.float64] | "
+                   "tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64]]"),
            "q(gamma), tesla, in each sensor's frame ((3 m,)); with jacobian=True the tuple (q, J), J = dq/dgamma "
            "(3 m, 2).")
       .def("field_batch", &field_batch, "gammas"_a,
            "q for each row of gammas (n, 2): (n, 3 m), computed without the GIL.")
       .def("tip", &tip, "gamma"_a, "jacobian"_a = false,
+           nb::sig("def tip(self, gamma: numpy.typing.ArrayLike, jacobian: bool = False) -> "
+                   "numpy.typing.NDArray[numpy.float64] | "
+                   "tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64]]"),
            "The tip (last ball's centre), world frame, m ((3,)); with jacobian=True (tip, dtip/dgamma (3, 2)).")
       .def("balls",
-           [](const PyFieldModel& model, nb::handle gamma) {
+           [](const PyFieldModel& model, ArrayLike gamma) {
              return RowMatrix(model.ball_positions_m(gamma_arg(gamma)).transpose());
            },
            "gamma"_a, "Ball centres p_1..p_n, world frame, m: (num_balls, 3); the last is the tip.")
       .def("moments",
-           [](const PyFieldModel& model, nb::handle gamma) { return model.moments_Am2(gamma_arg(gamma)); },
+           [](const PyFieldModel& model, ArrayLike gamma) { return model.moments_Am2(gamma_arg(gamma)); },
            "gamma"_a, "Ball dipole moments, world frame, A m^2: (num_balls, 3), along the chain's tangent.")
       // Lambdas, not &FieldModel::...: nanobind casts `self` to the bound class.
       .def_prop_ro("num_balls", [](const PyFieldModel& model) { return model.num_balls(); })
@@ -106,7 +86,7 @@ void bind_model(nb::module_& m) {
   m.def("gamma_from_phi_psi", &gamma_from_phi_psi, "phi_rad"_a, "psi_rad"_a,
         "gamma = psi (-sin phi, cos phi): psi the total bending angle, phi the bending plane.");
   m.def("phi_psi_from_gamma",
-        [](nb::handle gamma_obj) {
+        [](ArrayLike gamma_obj) {
           const Eigen::Vector2d gamma = gamma_arg(gamma_obj);
           return std::make_pair(phi_from_gamma(gamma), psi_from_gamma(gamma));
         },

@@ -67,7 +67,7 @@ nb::dict field_csv_dict(const std::vector<FieldSample>& samples, int num_sensors
   return d;
 }
 
-void write_csv(const std::string& path, nb::handle field_T, nb::handle phi_deg, nb::handle psi_deg, nb::handle t_s) {
+void write_csv(const std::string& path, ArrayLike field_T, ArrayLike phi_deg, ArrayLike psi_deg, ArrayLike t_s) {
   const RowMatrix field = matrix_arg(field_T, "field_T", -1, -1, Finite::kAllowNaN);
   if (field.cols() == 0 || field.cols() % 3 != 0) {
     raise_value_error("field_T", "needs 3 columns per sensor, got " + std::to_string(field.cols()));

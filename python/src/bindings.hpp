@@ -4,10 +4,6 @@
 
 #include <nanobind/nanobind.h>
 
-namespace ballchain {
-class FieldModel;
-}  // namespace ballchain
-
 namespace ballchain::python {
 
 namespace nb = nanobind;
@@ -16,8 +12,5 @@ void bind_setup(nb::module_& m);       // Setup, load_setup, parse_setup, field 
 void bind_model(nb::module_& m);       // FieldModel, gamma <-> (phi, psi)
 void bind_estimation(nb::module_& m);  // Estimate, ShapeEstimator, FilterOptions, ShapeFilter
 void bind_analysis(nb::module_& m);    // observability, sensitivity, tare, calibrate
-
-/// The C++ model of a Python FieldModel (TypeError for anything else).
-const FieldModel& field_model_of(nb::handle model);
 
 }  // namespace ballchain::python

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: BSD-3-Clause
 """The package: version, stubs, files, messages; errors as ValueError."""
+import ast
 import os
 import re
 
@@ -21,7 +22,9 @@ def test_stubs_ship_with_the_package():
     assert os.path.isfile(os.path.join(folder, "py.typed"))
     with open(os.path.join(folder, "_ballchain.pyi")) as f:
         stubs = f.read()
-    for name in ("class FieldModel", "def field_batch", "class ShapeFilter", "def track", "def load_setup"):
+    ast.parse(stubs)  # valid Python, as editors and type checkers read it
+    for name in ("class FieldModel", "def field_batch", "class ShapeFilter", "def track", "def load_setup",
+                 "gamma: numpy.typing.ArrayLike"):
         assert name in stubs, name
 
 

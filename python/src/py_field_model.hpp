@@ -1,0 +1,40 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// The Python FieldModel (bind_model.cpp; observability_chi takes it too).
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "arrays.hpp"
+#include "ballchain/chain_kinematics.hpp"
+#include "ballchain/field_model.hpp"
+
+namespace ballchain::python {
+
+/// FieldModel with what it needs to give the balls' moments too (for
+/// comparisons with other field codes, such as magpylib's spheres).
+class PyFieldModel : public FieldModel {
+ public:
+  explicit PyFieldModel(const RigModel& rig)
+      : FieldModel(rig),
+        ball_diameter_m_(rig.chain.ball_diameter_m),
+        world_R_base_(rig.world_T_base.linear()),
+        moment_Am2_(rig.chain.moment_Am2) {}
+
+  /// Ball moments mu_k t_k, world frame, A m^2: (num_balls, 3).
+  RowMatrix moments_Am2(const Eigen::Vector2d& gamma) const {
+    RowMatrix out(num_balls(), 3);
+    walk_chain<double>(gamma, num_balls(), ball_diameter_m_, world_R_base_, false,
+                       [&](int k, const ChainPoint<double>& point) {
+                         out.row(k - 1) = moment_Am2_[k - 1] * point.t.transpose();
+                       });
+    return out;
+  }
+
+ private:
+  double ball_diameter_m_;
+  Eigen::Matrix3d world_R_base_;
+  std::vector<double> moment_Am2_;
+};
+
+}  // namespace ballchain::python
