@@ -120,3 +120,32 @@ def test_shape_helpers(setup_I):
     assert model.num_balls == 10 and model.num_channels == 12
     assert model.chain_length_m == pytest.approx(0.0635)
     assert np.allclose(np.linalg.norm(model.moments(gamma), axis=1), setup_I.moment_Am2)
+
+
+def test_field_batch_releases_the_gil(setup_I):
+    """Another Python thread keeps running while field_batch computes: its rate
+    during the call is a good part of its rate while the main thread sleeps
+    (holding the GIL, the call would stall it but for one switch interval)."""
+    import threading
+    import time
+    model = bc.FieldModel(setup_I)
+    gammas = np.random.default_rng(4).uniform(-2.0, 2.0, (1_000_000, 2))
+    state = {"spins": 0, "stop": False}
+
+    def spin():
+        while not state["stop"]:
+            state["spins"] += 1
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        s0, t0 = state["spins"], time.perf_counter()
+        time.sleep(0.1)
+        free_rate = (state["spins"] - s0) / (time.perf_counter() - t0)
+        s0, t0 = state["spins"], time.perf_counter()
+        model.field_batch(gammas)  # ~0.3 s of C++
+        during_rate = (state["spins"] - s0) / (time.perf_counter() - t0)
+    finally:
+        state["stop"] = True
+        spinner.join()
+    assert during_rate > 0.3 * free_rate, (during_rate, free_rate)
