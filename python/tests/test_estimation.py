@@ -94,3 +94,20 @@ def test_statuses_for_bad_frames(setup_I):
     e = estimator.estimate(q)
     assert e.usable and e.dropped_channels == [3, 4, 5] and e.channels_used == 9
     assert estimator.estimate(-model.field([0.2, 0.4])).status == "model_mismatch"
+
+
+def test_a_rig_of_five_sensors_runs_the_dynamic_estimator(setup_I):
+    """Not four sensors: the dynamic-size estimator and filter, same answers."""
+    extra = "  - {name: s4, i2c_address: 0x10, position_m: [0.02, 0.02, 0.0], rotation: [[0, -1, 0], [1, 0, 0], [0, 0, 1]]}\n"
+    five = bc.parse_setup(setup_I.to_yaml().replace("sensors:\n", "sensors:\n" + extra, 1), "five.yaml")
+    assert five.num_sensors == 5 and five.num_channels == 15
+    model = bc.FieldModel(five)
+    gamma = bc.gamma_from_phi_psi(-0.8, 1.4)
+    estimator, filt = bc.ShapeEstimator(five), bc.ShapeFilter(five)
+    assert estimator.num_channels == 15 and filt.num_channels == 15
+    e = estimator.estimate(model.field(gamma))
+    assert e.usable and np.allclose(e.gamma, gamma, atol=1e-6)
+    f = filt.update(model.field(gamma), t_s=0.0)
+    assert f.filter_status == "initialised" and np.allclose(f.gamma, gamma, atol=1e-6)
+    with pytest.raises(ValueError, match=r"q: expected shape \(15,\)"):
+        estimator.track(model.field(gamma)[:12])
