@@ -684,6 +684,41 @@ TEST(Filter, DynamicSizeMatchesFixedSize) {
   EXPECT_THROW(Filter(rig_model(setup), bad), std::invalid_argument);
 }
 
+// FilterOptions::IsValid names the first bad option, and the constructor
+// throws that line; NaN is in no range; a single-model filter does not care
+// about the IMM's options.
+TEST(Filter, OptionsNameWhatIsOutOfRange) {
+  const ballchain::Setup setup = paper();
+  std::string why;
+  EXPECT_TRUE(FilterOptions().IsValid(&why)) << why;
+  EXPECT_EQ(why, "");
+  FilterOptions bad;
+  bad.max_gap_s = -1.0;
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_EQ(why, "filter.max_gap_s: must be positive, got -1");
+  try {
+    Filter filter(rig_model(setup), bad);
+    ADD_FAILURE() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()), why);
+  }
+  bad = FilterOptions();
+  bad.gate_tail_probability = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_EQ(why, "filter.gate_tail_probability: must be in (0, 1), got nan");
+  bad = FilterOptions();
+  bad.max_noise_scale = 0.5;
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_EQ(why, "filter.max_noise_scale: must be at least min_noise_scale, got 0.5");
+  bad = FilterOptions();
+  bad.adaptive = false;
+  bad.fast_accel_psd = 0.0;  // not used by the single model
+  EXPECT_TRUE(bad.IsValid(&why)) << why;
+  bad.accel_psd = 0.0;
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_EQ(why, "filter.accel_psd: must be positive, got 0");
+}
+
 // Issue 15: the filter's shape.status says when the data fit no shape: a
 // chain taken away (no_signal: predicted, not started on), fields of no
 // shape (model_mismatch, not usable), and a wrong-size vector is an error.

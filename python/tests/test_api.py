@@ -78,7 +78,7 @@ def test_wrong_arrays_are_value_errors(setup_I):
 def test_bad_filter_options_are_value_errors(setup_I):
     options = bc.FilterOptions()
     options.max_gap_s = -1.0
-    with pytest.raises(ValueError, match="filter options out of range"):
+    with pytest.raises(ValueError, match="filter.max_gap_s: must be positive, got -1"):
         bc.ShapeFilter(setup_I, options)
 
 

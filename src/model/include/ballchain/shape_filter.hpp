@@ -44,6 +44,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -118,6 +119,49 @@ struct FilterOptions {
   double nis_window_s = 0.1;
   /// A time step above this (or a negative one) re-initialises, s.
   double max_gap_s = 0.25;
+
+  /// True when every option is in range (a NaN is in no range); otherwise
+  /// false, and *error (when given) names the first bad one as
+  /// "filter.KEY: must be ..., got VALUE", as EstimatorOptions::IsValid.
+  /// The models' own options are checked only for the models in use
+  /// (adaptive: hold, slow and fast; otherwise accel_psd). sigma_T's size is
+  /// the rig's business (the ShapeFilter constructor checks it).
+  bool IsValid(std::string* error = nullptr) const {
+    std::string why;
+    auto require = [&why](bool ok, const char* key, const char* rule, double value) {
+      if (!why.empty() || ok) return;
+      std::ostringstream s;
+      s << "filter." << key << ": must be " << rule << ", got " << value;
+      why = s.str();
+    };
+    auto positive = [&require](const char* key, double value) { require(value > 0.0, key, "positive", value); };
+    if (adaptive) {
+      positive("hold_psd", hold_psd);
+      positive("hold_rate_sigma_rad_s", hold_rate_sigma_rad_s);
+      positive("slow_accel_psd", slow_accel_psd);
+      positive("fast_accel_psd", fast_accel_psd);
+      positive("mean_hold_s", mean_hold_s);
+      positive("mean_slow_s", mean_slow_s);
+      positive("mean_fast_s", mean_fast_s);
+    } else {
+      positive("accel_psd", accel_psd);
+    }
+    positive("initial_rate_sigma_rad_s", initial_rate_sigma_rad_s);
+    require(max_iterations >= 1, "max_iterations", "at least 1", max_iterations);
+    positive("step_tolerance_rad", step_tolerance_rad);
+    require(gate_tail_probability > 0.0 && gate_tail_probability < 1.0, "gate_tail_probability", "in (0, 1)",
+            gate_tail_probability);
+    require(divergence_rejections >= 1, "divergence_rejections", "at least 1", divergence_rejections);
+    require(divergence_nis_ratio > 1.0, "divergence_nis_ratio", "above 1", divergence_nis_ratio);
+    positive("nis_window_s", nis_window_s);
+    positive("max_gap_s", max_gap_s);
+    require(model_sigma_T >= 0.0, "model_sigma_T", "at least 0", model_sigma_T);
+    positive("noise_scale_window_s", noise_scale_window_s);
+    positive("min_noise_scale", min_noise_scale);
+    require(max_noise_scale >= min_noise_scale, "max_noise_scale", "at least min_noise_scale", max_noise_scale);
+    if (error != nullptr) *error = why;
+    return why.empty();
+  }
 };
 
 enum class FilterStatus : std::int8_t {
@@ -382,16 +426,8 @@ ShapeFilter<N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
                                 " channels");
   }
   const FilterOptions& o = options_;
-  const bool models_ok = o.adaptive ? (o.hold_psd > 0.0 && o.hold_rate_sigma_rad_s > 0.0 && o.slow_accel_psd > 0.0 &&
-                                       o.fast_accel_psd > 0.0 && o.mean_hold_s > 0.0 && o.mean_slow_s > 0.0 &&
-                                       o.mean_fast_s > 0.0)
-                                    : o.accel_psd > 0.0;
-  if (!models_ok || !(o.initial_rate_sigma_rad_s > 0.0) || o.max_iterations < 1 || !(o.step_tolerance_rad > 0.0) ||
-      !(o.gate_tail_probability > 0.0 && o.gate_tail_probability < 1.0) || o.divergence_rejections < 1 ||
-      !(o.divergence_nis_ratio > 1.0) || !(o.nis_window_s > 0.0) || !(o.max_gap_s > 0.0) || !(o.model_sigma_T >= 0.0) ||
-      !(o.noise_scale_window_s > 0.0) || !(o.min_noise_scale > 0.0) || !(o.max_noise_scale >= o.min_noise_scale)) {
-    throw std::invalid_argument("filter options out of range (see ballchain/shape_filter.hpp)");
-  }
+  std::string why;
+  if (!o.IsValid(&why)) throw std::invalid_argument(why);
   const Eigen::VectorXd sigma = o.sigma_T.size() == 0 ? rig.channel_sigma_T() : o.sigma_T;
   if (sigma.size() != n || !(sigma.array() > 0.0).all() || !sigma.allFinite()) {
     throw std::invalid_argument("filter sigma_T: need " + std::to_string(n) + " positive entries");
