@@ -24,6 +24,7 @@ option(BALLCHAIN_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(BALLCHAIN_BUILD_APPS "Build the command-line tools" ON)
 option(BALLCHAIN_BUILD_HOST_IO "Build serial I/O, LCM adapters and the daemon" ON)
 option(BALLCHAIN_BUILD_FIRMWARE "Build the Arduino firmware and the simavr board" ON)
+option(BALLCHAIN_BUILD_VIEW "Build ballchain_view, the browser view (npm ci fetches three.js once)" ON)
 # The nanobind module of the Python package (`pip install .` turns it on,
 # with the options above off: pyproject.toml).
 option(BALLCHAIN_BUILD_PYTHON "Build the Python module (python/)" OFF)
@@ -102,6 +103,7 @@ foreach(optional_dir src/wire firmware sim src/io src/lcm src/server apps/ballch
     add_subdirectory(${optional_dir})
   endif()
 endforeach()
+add_subdirectory(apps/ballchain_view)  # the browser view (docs/view.md); needs LCM and npm
 
 if(BALLCHAIN_BUILD_PYTHON)
   add_subdirectory(python)

@@ -8,19 +8,23 @@
 #   scripts/demo.sh                          simulated board (forward model), 500 frames/s
 #   scripts/demo.sh --simavr                 the real firmware ELF in simavr (no truth shown)
 #   scripts/demo.sh --device /dev/ttyACM0    a real board (no truth shown)
-#   options: --setup FILE  --rate-hz R  --noise-uT S (default 3: the datasheet x, y noise)  --baud N  --duration-s S
+#   scripts/demo.sh --view                   and the 3D view in the browser: prints view: http://127.0.0.1:PORT/
+#   options: --setup FILE  --rate-hz R  --noise-uT S (default 3: the datasheet x, y noise)  --baud N
+#            --seconds S (stop after S seconds; --duration-s S is the same)  --view-port N (default 8090)
 #            --host-network (use this machine's network instead of a private namespace)
 #
 # LCM traffic stays on this machine: as root (or with unprivileged user
 # namespaces) the demo runs in a private network namespace with multicast
 # routed on loopback; otherwise it uses LCM's udpm with ttl=0 and needs a
-# multicast route (docs/host.md).
+# multicast route (docs/host.md). The view's TCP port is bound here, in this
+# machine's namespace, and handed to ballchain_view inside the private one
+# (--listen-fd), so this machine's browser reaches the page (docs/view.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 
 setup=calib/paper_config_I.yaml
-device="" simavr=0 rate_hz=500 noise_uT=3 baud=1000000 duration_s=0 host_network=0
+device="" simavr=0 rate_hz=500 noise_uT=3 baud=1000000 duration_s=0 host_network=0 view=0 view_port=8090
 while [ $# -gt 0 ]; do
   case "$1" in
     --device) device="$2"; shift 2 ;;
@@ -29,7 +33,9 @@ while [ $# -gt 0 ]; do
     --rate-hz) rate_hz="$2"; shift 2 ;;
     --noise-uT) noise_uT="$2"; shift 2 ;;
     --baud) baud="$2"; shift 2 ;;
-    --duration-s) duration_s="$2"; shift 2 ;;
+    --duration-s|--seconds) duration_s="$2"; shift 2 ;;
+    --view) view=1; shift ;;
+    --view-port) view_port="$2"; shift 2 ;;
     --host-network) host_network=1; shift ;;
     -h|--help) awk 'NR == 1 || /SPDX-License-Identifier/ { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; exit 0 ;;
     *) echo "demo.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
@@ -42,11 +48,13 @@ if [ -z "${BALLCHAIN_DEMO_IN_NETNS:-}" ]; then
   echo "demo: building (cmake --preset release) ..." >&2
   cmake --preset release >/dev/null
   targets=(ballchain_server ballchain_sim ballchain_monitor)
+  programs=(apps/ballchain_server/ballchain_server apps/ballchain_sim/ballchain_sim apps/ballchain_server/ballchain_monitor)
   [ "$simavr" = 1 ] && targets+=(ballchain_simavr_board)
+  [ "$view" = 1 ] && targets+=(ballchain_view) && programs+=(apps/ballchain_view/ballchain_view)
   cmake --build --preset release -j 2 --target "${targets[@]}" >/dev/null
-  for t in apps/ballchain_server/ballchain_server apps/ballchain_sim/ballchain_sim apps/ballchain_server/ballchain_monitor; do
+  for t in "${programs[@]}"; do
     if [ ! -x "$bin/$t" ]; then
-      echo "demo.sh: $bin/$t was not built (is LCM installed? see the cmake output)" >&2
+      echo "demo.sh: $bin/$t was not built (are LCM and npm installed? see the cmake output)" >&2
       exit 1
     fi
   done
@@ -56,9 +64,26 @@ if [ -z "${BALLCHAIN_DEMO_IN_NETNS:-}" ]; then
     for ns in "unshare -n" "unshare -rn"; do
       if $ns true 2>/dev/null; then
         export BALLCHAIN_DEMO_IN_NETNS=1
-        exec $ns bash -c 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$0" "$@"' \
-          "$0" --setup "$setup" --rate-hz "$rate_hz" --noise-uT "$noise_uT" --baud "$baud" \
+        netns_demo=($ns bash -c 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$0" "$@"'
+          "$0" --setup "$setup" --rate-hz "$rate_hz" --noise-uT "$noise_uT" --baud "$baud"
           --duration-s "$duration_s" ${device:+--device "$device"} $([ "$simavr" = 1 ] && echo --simavr)
+          $([ "$view" = 1 ] && echo --view))
+        if [ "$view" = 1 ]; then
+          # Bind the page's port in this namespace, keep the socket open
+          # across exec (BALLCHAIN_VIEW_FD) and enter the private one.
+          exec python3 -c 'import os, socket, sys
+s = socket.socket()
+s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+try:
+    s.bind(("127.0.0.1", int(sys.argv[1])))
+except OSError as e:
+    sys.exit("demo.sh: 127.0.0.1:%s: %s (choose another port with --view-port)" % (sys.argv[1], e.strerror))
+s.listen(16)
+os.set_inheritable(s.fileno(), True)
+os.environ["BALLCHAIN_VIEW_FD"] = str(s.fileno())
+os.execvp(sys.argv[2], sys.argv[2:])' "$view_port" "${netns_demo[@]}"
+        fi
+        exec "${netns_demo[@]}"
       fi
     done
   fi
@@ -91,6 +116,21 @@ wait_for_pty() {
   echo "demo.sh: the simulated board did not start:" >&2; cat "$work"/*.err >&2; return 1
 }
 
+# The view first, so the page's socket (BALLCHAIN_VIEW_FD) can be closed
+# here before the other programs start and would inherit it.
+if [ "$view" = 1 ]; then
+  listen=(--port "$view_port")
+  [ -n "${BALLCHAIN_VIEW_FD:-}" ] && listen=(--listen-fd "$BALLCHAIN_VIEW_FD")
+  "$bin/apps/ballchain_view/ballchain_view" --setup "$setup" --lcm-url "$lcm_url" "${listen[@]}" \
+    >"$work/view.out" 2>"$work/view.err" &
+  pids+=($!)
+  [ -n "${BALLCHAIN_VIEW_FD:-}" ] && eval "exec ${BALLCHAIN_VIEW_FD}<&-"
+  for _ in $(seq 100); do grep -q '^view: ' "$work/view.out" 2>/dev/null && break; sleep 0.05; done
+  if ! grep -q '^view: ' "$work/view.out"; then
+    echo "demo.sh: ballchain_view did not start:" >&2; cat "$work/view.err" >&2; exit 1
+  fi
+fi
+
 what="a real board on $device"
 if [ -z "$device" ] && [ "$simavr" = 1 ]; then
   "$bin/sim/ballchain_simavr_board" --setup "$setup" --trajectory sweep --noise-uT "$noise_uT" \
@@ -116,7 +156,8 @@ if ! kill -0 "${pids[-1]}" 2>/dev/null; then
   echo "demo.sh: ballchain_server did not start:" >&2; cat "$work/server.err" >&2; exit 1
 fi
 echo "demo: $what -> ballchain_server -> LCM (${BALLCHAIN_DEMO_IN_NETNS:+private network namespace, }$lcm_url)"
-echo "demo: setup $setup; Ctrl-C stops everything"
+echo "demo: setup $setup; Ctrl-C stops everything$([ "$duration_s" != 0 ] && echo " (or after $duration_s s)")"
+[ "$view" = 1 ] && grep '^view: ' "$work/view.out"
 "$bin/apps/ballchain_server/ballchain_monitor" --setup "$setup" --lcm-url "$lcm_url" --duration-s "$duration_s" &
 pids+=($!)
 wait "${pids[-1]}" || true

@@ -26,6 +26,8 @@ packages=(
   arduino-mk arduino-core-avr gcc-avr avr-libc simavr libsimavr-dev
   # fuzzing (clang's libFuzzer) and python for scripts
   clang libclang-rt-14-dev python3 python3-venv iproute2 util-linux
+  # the browser view's test (headless; Node.js >= 20 with npm: docs/view.md)
+  chromium
 )
 
 missing=()

@@ -71,7 +71,7 @@ add_test(NAME install_and_consume
 set_tests_properties(install_and_consume PROPERTIES LABELS "install" TIMEOUT 600)
 
 # Tests of the other components live with their own CMakeLists.
-foreach(sub wire sim io server fuzz analysis)
+foreach(sub wire sim io server fuzz analysis view)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()
@@ -79,7 +79,8 @@ endforeach()
 
 # Every program answers --version alone, "NAME VERSION" and exit 0
 # (apps/common); the LCM and simavr programs only where they are built.
-foreach(program ballchain_analyze ballchain_sim ballchain_server ballchain_monitor ballchain_simavr_board)
+foreach(program ballchain_analyze ballchain_sim ballchain_server ballchain_monitor ballchain_view
+                ballchain_simavr_board)
   if(TARGET ${program})
     add_test(NAME version_${program}
       COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:${program}> "-DEXPECTED=${program} ${PROJECT_VERSION}"

@@ -74,37 +74,6 @@ struct View {
   }
 };
 
-// The status column: the filter's status for a filter estimate.
-const char* status_name(const ballchain::shape_t& m) {
-  if (m.source == ballchain::lcm::kSourceFilter) {
-    // The estimate's verdict first: a filter step on data that fit no shape.
-    switch (m.status) {
-      case 5: return "filter: model-mismatch";
-      case 6: return "filter: no-signal";
-      case 7: return "filter: unobservable";
-      default: break;
-    }
-    switch (m.filter_status) {
-      case 0: return "filter: updated";
-      case 1: return "filter: gated";
-      case 2: return "filter: predicted";
-      case 3: return "filter: initialised";
-      case 4: return "filter: re-initialised";
-      default: return "filter: ?";
-    }
-  }
-  switch (m.status) {
-    case 0: return m.lost_track_recovered ? "recovered" : "converged";
-    case 1: return "iter-limit";
-    case 2: return "invalid";
-    case 4: return "failure";
-    case 5: return "model-mismatch";
-    case 6: return "no-signal";
-    case 7: return "unobservable";
-    default: return "?";
-  }
-}
-
 }  // namespace
 
 namespace {
@@ -187,7 +156,7 @@ int run(int argc, char** argv) {
                 (now - start_ns) * 1e-9, phi, psi, 1e3 * s.tip_m[0], 1e3 * s.tip_m[1], 1e3 * s.tip_m[2], err,
                 v.have_status ? v.status.frame_rate_hz : 0.0, v.have_status ? v.status.estimate_rate_hz : 0.0,
                 v.have_status ? v.status.latency_p50_us : 0.0, v.have_status ? v.status.latency_max_us : 0.0,
-                status_name(s), v.have_status && !v.status.device_connected ? ", DEVICE DISCONNECTED" : "",
+                ballchain::lcm::status_text(s), v.have_status && !v.status.device_connected ? ", DEVICE DISCONNECTED" : "",
                 saturated);
     std::fflush(stdout);
   }

@@ -116,4 +116,35 @@ shape_t truth_message(const FieldModel& model, const Eigen::Vector2d& gamma, std
   return msg;
 }
 
+const char* status_text(const shape_t& m) {
+  if (m.source == kSourceFilter) {
+    // The estimate's verdict first: a filter step on data that fit no shape.
+    switch (m.status) {
+      case 5: return "filter: model-mismatch";
+      case 6: return "filter: no-signal";
+      case 7: return "filter: unobservable";
+      default: break;
+    }
+    switch (m.filter_status) {
+      case 0: return "filter: updated";
+      case 1: return "filter: gated";
+      case 2: return "filter: predicted";
+      case 3: return "filter: initialised";
+      case 4: return "filter: re-initialised";
+      default: return "filter: ?";
+    }
+  }
+  switch (m.status) {
+    case 0: return m.lost_track_recovered ? "recovered" : "converged";
+    case 1: return "iter-limit";
+    case 2: return "invalid";
+    case 4: return "failure";
+    case 5: return "model-mismatch";
+    case 6: return "no-signal";
+    case 7: return "unobservable";
+    default: return "?";
+  }
+}
+
+
 }  // namespace ballchain::lcm

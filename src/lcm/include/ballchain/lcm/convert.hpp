@@ -55,6 +55,10 @@ shape_t to_message(const FilterEstimate& estimate, std::int64_t utime, std::int3
 inline bool usable(const shape_t& m) { return m.status == static_cast<std::int8_t>(EstimateStatus::kConverged); }
 /// shape_t.source values.
 inline constexpr std::int8_t kSourcePerFrame = 0, kSourceFilter = 1, kSourceTruth = 2;
+/// What a received estimate's status says, in a word or two (the filter's
+/// step for a filter estimate, e.g. "filter: gated"; "converged", "no-signal",
+/// ... otherwise): the monitor's status column and the view's status line.
+const char* status_text(const shape_t& m);
 /// The ground-truth shape_t of gamma from the model (covariance, cost and
 /// latency, chi and iterations 0; status 0).
 shape_t truth_message(const FieldModel& model, const Eigen::Vector2d& gamma, std::int64_t utime,

@@ -1,0 +1,218 @@
+// SPDX-License-Identifier: BSD-3-Clause
+#include "http_server.hpp"
+
+#include <fcntl.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/time.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <functional>
+
+namespace ballchain::view {
+namespace {
+
+constexpr std::size_t kMaxRequestBytes = 8192;
+constexpr int kRequestTimeoutMs = 5000;
+// A browser that takes longer than this to accept data is dropped (it
+// reconnects by itself when it can: EventSource retries).
+constexpr int kSendTimeoutMs = 2000;
+constexpr auto kKeepAlivePeriod = std::chrono::seconds(5);
+
+bool send_all(int fd, const char* data, std::size_t size) {
+  while (size > 0) {
+    const ssize_t n = ::send(fd, data, size, MSG_NOSIGNAL);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;  // error, peer gone, or SO_SNDTIMEO expired
+    data += n;
+    size -= static_cast<std::size_t>(n);
+  }
+  return true;
+}
+bool send_all(int fd, const std::string& text) { return send_all(fd, text.data(), text.size()); }
+
+// The request line and headers, up to the blank line; empty on timeout,
+// close or an oversized request.
+std::string read_request_head(int fd) {
+  std::string head;
+  char buffer[2048];
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(kRequestTimeoutMs);
+  while (head.find("\r\n\r\n") == std::string::npos) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0 || head.size() > kMaxRequestBytes) return {};
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) return {};
+    const ssize_t n = ::recv(fd, buffer, sizeof buffer, 0);
+    if (n <= 0) return {};
+    head.append(buffer, static_cast<std::size_t>(n));
+  }
+  return head;
+}
+
+std::string status_response(const char* status) {
+  const std::string body = std::string(status) + "\n";
+  return std::string("HTTP/1.1 ") + status + "\r\nContent-Type: text/plain\r\nContent-Length: " +
+         std::to_string(body.size()) + "\r\nConnection: close\r\n\r\n" + body;
+}
+
+// True when the peer has closed its end (or sent something we never expect).
+bool peer_closed(int fd) {
+  pollfd p{fd, POLLIN | POLLRDHUP, 0};
+  if (::poll(&p, 1, 0) <= 0) return false;
+  if (p.revents & (POLLRDHUP | POLLHUP | POLLERR)) return true;
+  char byte;
+  return ::recv(fd, &byte, 1, MSG_DONTWAIT) == 0;
+}
+
+// The value of a request header (case-insensitive name), or empty.
+std::string header_value(const std::string& head, const std::string& name) {
+  std::size_t at = head.find("\r\n");
+  while (at != std::string::npos && at + 2 < head.size()) {
+    const std::size_t end = head.find("\r\n", at + 2);
+    const std::string line = head.substr(at + 2, end - at - 2);
+    const std::size_t colon = line.find(':');
+    if (colon == name.size() && std::equal(name.begin(), name.end(), line.begin(), [](char a, char b) {
+          return std::tolower(static_cast<unsigned char>(a)) == std::tolower(static_cast<unsigned char>(b));
+        })) {
+      const std::size_t value = line.find_first_not_of(' ', colon + 1);
+      return value == std::string::npos ? std::string() : line.substr(value);
+    }
+    at = end;
+  }
+  return {};
+}
+
+}  // namespace
+
+WebFile web_file(std::string content_type, std::string body) {
+  char etag[24];
+  std::snprintf(etag, sizeof etag, "\"%016zx\"", std::hash<std::string>{}(body));
+  return WebFile{std::move(content_type), std::move(body), etag};
+}
+
+HttpServer::HttpServer(int listen_fd, WebFiles files, LatestEvent& events)
+    : listen_fd_(listen_fd), files_(std::move(files)), events_(events) {
+  if (::pipe2(wake_pipe_, O_CLOEXEC) != 0) throw std::runtime_error(std::string("pipe: ") + std::strerror(errno));
+}
+
+HttpServer::~HttpServer() {
+  stop();
+  ::close(listen_fd_);
+  ::close(wake_pipe_[0]);
+  ::close(wake_pipe_[1]);
+}
+
+void HttpServer::start() { acceptor_ = std::thread([this] { accept_loop(); }); }
+
+void HttpServer::stop() {
+  if (stopping_.exchange(true)) return;
+  const char byte = 0;
+  (void)!::write(wake_pipe_[1], &byte, 1);
+  events_.stop();
+  if (acceptor_.joinable()) acceptor_.join();
+  std::unique_lock<std::mutex> lock(connections_mutex_);
+  connections_done_.wait(lock, [&] { return connections_ == 0; });
+}
+
+void HttpServer::accept_loop() {
+  while (!stopping_.load()) {
+    pollfd p[2] = {{listen_fd_, POLLIN, 0}, {wake_pipe_[0], POLLIN, 0}};
+    if (::poll(p, 2, -1) < 0) {
+      if (errno == EINTR) continue;
+      return;
+    }
+    if (p[1].revents != 0) return;
+    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
+    if (fd < 0) continue;  // the client gave up already, or out of fds: try the next
+    const timeval send_timeout{kSendTimeoutMs / 1000, (kSendTimeoutMs % 1000) * 1000};
+    ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &send_timeout, sizeof send_timeout);
+    {
+      std::lock_guard<std::mutex> lock(connections_mutex_);
+      if (connections_ >= kMaxConnections) {
+        send_all(fd, status_response("503 Service Unavailable"));
+        ::close(fd);
+        continue;
+      }
+      ++connections_;
+    }
+    // Detached: stop() waits for the count, each thread ends within its timeouts.
+    std::thread([this, fd] {
+      serve(fd);
+      ::close(fd);
+      std::lock_guard<std::mutex> lock(connections_mutex_);
+      if (--connections_ == 0) connections_done_.notify_all();
+    }).detach();
+  }
+}
+
+void HttpServer::serve(int fd) {
+  const std::string head = read_request_head(fd);
+  const std::size_t line_end = head.find("\r\n");
+  const std::size_t sp1 = head.find(' ');
+  const std::size_t sp2 = sp1 == std::string::npos ? sp1 : head.find(' ', sp1 + 1);
+  if (head.empty() || sp2 == std::string::npos || sp2 > line_end) {
+    if (!head.empty()) send_all(fd, status_response("400 Bad Request"));
+    return;
+  }
+  const std::string method = head.substr(0, sp1);
+  std::string path = head.substr(sp1 + 1, sp2 - sp1 - 1);
+  path = path.substr(0, path.find('?'));
+  if (method != "GET" && method != "HEAD") {
+    send_all(fd, status_response("405 Method Not Allowed"));
+    return;
+  }
+  if (path == "/events" && method == "GET") {
+    stream_events(fd);
+    return;
+  }
+  if (path == "/") path = "/index.html";
+  const auto it = files_.find(path);
+  if (it == files_.end()) {
+    send_all(fd, status_response("404 Not Found"));
+    return;
+  }
+  const WebFile& file = it->second;
+  // no-cache: the browser asks every time, and keeps its copy on a 304.
+  if (!file.etag.empty() && header_value(head, "If-None-Match") == file.etag) {
+    send_all(fd, "HTTP/1.1 304 Not Modified\r\nETag: " + file.etag +
+                     "\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n");
+    return;
+  }
+  const std::string header = "HTTP/1.1 200 OK\r\nContent-Type: " + file.content_type +
+                             "\r\nContent-Length: " + std::to_string(file.body.size()) + "\r\nETag: " + file.etag +
+                             "\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n";
+  if (send_all(fd, header) && method == "GET") send_all(fd, file.body);
+}
+
+void HttpServer::stream_events(int fd) {
+  // retry: the browser reconnects 1 s after a dropped stream.
+  if (!send_all(fd, "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-cache\r\n"
+                    "Connection: close\r\n\r\nretry: 1000\n\n")) {
+    return;
+  }
+  ++stream_clients_;
+  ++streams_opened_;
+  std::uint64_t version = 0;
+  auto last_sent = std::chrono::steady_clock::now();
+  while (!stopping_.load() && !peer_closed(fd)) {
+    const std::shared_ptr<const std::string> snapshot = events_.wait_newer(&version, std::chrono::milliseconds(500));
+    bool ok = true;
+    if (snapshot) {
+      ok = send_all(fd, "data: " + *snapshot + "\n\n");
+      last_sent = std::chrono::steady_clock::now();
+    } else if (std::chrono::steady_clock::now() - last_sent > kKeepAlivePeriod) {
+      ok = send_all(fd, ": keep-alive\n\n");  // finds a vanished peer while the stream is idle
+      last_sent = std::chrono::steady_clock::now();
+    }
+    if (!ok) break;
+  }
+  --stream_clients_;
+}
+
+}  // namespace ballchain::view
