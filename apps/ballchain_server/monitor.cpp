@@ -44,12 +44,24 @@ struct View {
   bool have_status = false;
   ErrorStats shape_err, frame_err;  // SHAPE, SHAPE_FRAME
 
-  void on_shape(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) {
-    shape = *m;
-    have_shape = true;
-    count(*m, shape_err);
+  // Raw-buffer handlers: a typed subscription's decoder would throw out of
+  // LCM's dispatch on a message with a negative count (convert.hpp).
+  template <typename Message>
+  static bool decode(const ::lcm::ReceiveBuffer* rbuf, Message& m) {
+    return ballchain::lcm::decode_checked(rbuf->data, static_cast<int>(rbuf->data_size), m) ==
+           ballchain::lcm::Decoded::kOk;
   }
-  void on_frame(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) { count(*m, frame_err); }
+  void on_shape(const ::lcm::ReceiveBuffer* rbuf, const std::string&) {
+    ballchain::shape_t m;
+    if (!decode(rbuf, m)) return;
+    shape = m;
+    have_shape = true;
+    count(m, shape_err);
+  }
+  void on_frame(const ::lcm::ReceiveBuffer* rbuf, const std::string&) {
+    ballchain::shape_t m;
+    if (decode(rbuf, m)) count(m, frame_err);
+  }
   void count(const ballchain::shape_t& m, ErrorStats& s) const {
     ++s.count;
     const auto it = truth.find(m.seq);
@@ -60,12 +72,16 @@ struct View {
     s.last_err_m = e;
     ++s.matched;
   }
-  void on_truth(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::shape_t* m) {
-    truth[m->seq] = *m;
+  void on_truth(const ::lcm::ReceiveBuffer* rbuf, const std::string&) {
+    ballchain::shape_t m;
+    if (!decode(rbuf, m)) return;
+    truth[m.seq] = std::move(m);
     while (truth.size() > 4096) truth.erase(truth.begin());
   }
-  void on_status(const ::lcm::ReceiveBuffer*, const std::string&, const ballchain::status_t* m) {
-    status = *m;
+  void on_status(const ::lcm::ReceiveBuffer* rbuf, const std::string&) {
+    ballchain::status_t m;
+    if (!decode(rbuf, m)) return;
+    status = std::move(m);
     have_status = true;
   }
   static double error_m(const ballchain::shape_t& a, const ballchain::shape_t& b) {

@@ -14,12 +14,21 @@
 #include <cstdio>
 #include <cstring>
 #include <functional>
+#include <system_error>
+#include <thread>
 
 namespace ballchain::view {
 namespace {
 
 constexpr std::size_t kMaxRequestBytes = 8192;
-constexpr int kRequestTimeoutMs = 5000;
+// A connection holds one of kMaxConnections from accept on: one that sends
+// no request within this is closed (a browser sends its request at once).
+constexpr int kRequestTimeoutMs = 1000;
+// The event stream's kernel send buffer (the kernel doubles it): a few
+// snapshots. Beyond it a slow browser's send blocks, and the mailbox keeps
+// only the newest snapshot: it skips rather than falls behind (the
+// autotuned default on loopback queued megabytes, tens of seconds).
+constexpr int kStreamSendBufferBytes = 16 * 1024;
 // A browser that takes longer than this to accept data is dropped (it
 // reconnects by itself when it can: EventSource retries).
 constexpr int kSendTimeoutMs = 2000;
@@ -129,7 +138,14 @@ void HttpServer::accept_loop() {
     }
     if (p[1].revents != 0) return;
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
-    if (fd < 0) continue;  // the client gave up already, or out of fds: try the next
+    if (fd < 0) {
+      // Out of descriptors: the listening socket stays readable, so wait
+      // rather than spin; otherwise the client gave up already.
+      if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      }
+      continue;
+    }
     const timeval send_timeout{kSendTimeoutMs / 1000, (kSendTimeoutMs % 1000) * 1000};
     ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &send_timeout, sizeof send_timeout);
     {
@@ -142,12 +158,19 @@ void HttpServer::accept_loop() {
       ++connections_;
     }
     // Detached: stop() waits for the count, each thread ends within its timeouts.
-    std::thread([this, fd] {
-      serve(fd);
+    auto finished = [this, fd] {
       ::close(fd);
       std::lock_guard<std::mutex> lock(connections_mutex_);
       if (--connections_ == 0) connections_done_.notify_all();
-    }).detach();
+    };
+    try {
+      std::thread([this, fd, finished] {
+        serve(fd);
+        finished();
+      }).detach();
+    } catch (const std::system_error&) {  // no thread to be had: refuse this one
+      finished();
+    }
   }
 }
 
@@ -191,6 +214,7 @@ void HttpServer::serve(int fd) {
 }
 
 void HttpServer::stream_events(int fd) {
+  ::setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &kStreamSendBufferBytes, sizeof kStreamSendBufferBytes);
   // retry: the browser reconnects 1 s after a dropped stream.
   if (!send_all(fd, "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-cache\r\n"
                     "Connection: close\r\n\r\nretry: 1000\n\n")) {

@@ -94,7 +94,7 @@ int run(int argc, char** argv) {
   }
   const ballchain::view::Snapshots snapshots(
       *setup, {o.chi_warn, o.rate_hz, o.replay.empty() ? "live LCM, prefix " + o.prefix : "replay of " + o.replay});
-  files["/scene.json"] = ballchain::view::web_file("application/json", snapshots.scene().dump());
+  files["/scene.json"] = ballchain::view::web_file("application/json", ballchain::view::json_text(snapshots.scene()));
 
   ballchain::view::LatestEvent events;
   ballchain::view::HttpServer server(listen_fd, std::move(files), events);

@@ -144,7 +144,9 @@ std::string Snapshots::snapshot(const StreamState& state, double t_s, std::int64
   }
   j["sensors"] = sensors_json(state);
   if (state.status()) j["status"] = status_json(*state.status());
-  return j.dump();
+  return json_text(j);
 }
+
+std::string json_text(const nlohmann::json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
 
 }  // namespace ballchain::view

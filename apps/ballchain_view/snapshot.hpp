@@ -24,6 +24,10 @@ struct SceneOptions {
   std::string source;          ///< where the data come from, for the page's title line
 };
 
+/// One line of JSON. Invalid UTF-8 (a device name, a setup's names: bytes
+/// from outside) becomes U+FFFD instead of nlohmann's type_error.316.
+std::string json_text(const nlohmann::json& j);
+
 class Snapshots {
  public:
   Snapshots(const Setup& setup, SceneOptions options);

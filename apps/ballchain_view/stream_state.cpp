@@ -4,10 +4,12 @@
 namespace ballchain::view {
 namespace {
 
+// Only what decodes with sane counts replaces the newest (convert.hpp):
+// anything on the group may be sent to us.
 template <typename Message>
 bool decode(const void* data, int size, std::optional<Message>* out) {
   Message m;
-  if (m.decode(data, 0, size) < 0) return false;
+  if (lcm::decode_checked(data, size, m) != lcm::Decoded::kOk) return false;
   *out = std::move(m);
   return true;
 }
@@ -31,7 +33,7 @@ void StreamState::on_message(const std::string& channel, const void* data, int s
     ok = decode(data, size, &status_);
   } else if (channel == channels_.truth) {
     shape_t m;
-    ok = m.decode(data, 0, size) >= 0;
+    ok = lcm::decode_checked(data, size, m) == lcm::Decoded::kOk;
     if (ok) {
       latest_truth_ = ring_index(m.seq);
       truth_[latest_truth_] = std::move(m);

@@ -31,7 +31,11 @@ def simulate(setup, duration_s, seed):
     gammas = np.stack([-psi * np.sin(phi), psi * np.cos(phi)], axis=1)
     model = bc.FieldModel(setup)
     rng = np.random.default_rng(seed)
-    frames = model.field_batch(gammas) + rng.standard_normal((len(t), setup.num_channels)) * setup.channel_sigma_T
+    # What the sensors read: the chain's field, each sensor's background
+    # (the setup's offsets, which the estimator subtracts) and the noise.
+    offsets_T = np.concatenate([s["offset_T"] for s in setup.sensors])
+    noise_T = rng.standard_normal((len(t), setup.num_channels)) * setup.channel_sigma_T
+    frames = model.field_batch(gammas) + offsets_T + noise_T
     return t, gammas, frames
 
 

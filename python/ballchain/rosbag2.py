@@ -1,21 +1,22 @@
 # SPDX-License-Identifier: BSD-3-Clause
 """Converts a recorded LCM log of ballchain_server into a ROS 2 bag.
 
-    python -m ballchain.rosbag2 RUN.lcmlog OUT_DIR [--prefix BALLCHAIN] [--setup FILE]
+    python -m ballchain.rosbag2 RUN.lcmlog OUT_DIR [--prefix BALLCHAIN_] [--setup FILE]
 
 Standard messages only, so rviz2, Foxglove and `ros2 bag` read the bag with
 no ballchain package:
 
-  PREFIX_RAW          /ballchain/<sensor>/field   sensor_msgs/msg/MagneticField, one topic per
+  (channels of the server's --channel-prefix, default BALLCHAIN_)
+  BALLCHAIN_RAW          /ballchain/<sensor>/field   sensor_msgs/msg/MagneticField, one topic per
                                                   sensor (frame ballchain_<sensor>); covariance
                                                   from --setup's noise, else zero (unknown)
-  PREFIX_SHAPE        /ballchain/balls            geometry_msgs/msg/PoseArray (frame world)
+  BALLCHAIN_SHAPE        /ballchain/balls            geometry_msgs/msg/PoseArray (frame world)
                       /ballchain/tip              geometry_msgs/msg/PoseWithCovarianceStamped:
                                                   position covariance = tip_cov_m2; orientation
                                                   not estimated (identity, variance 1e6 rad^2)
-  PREFIX_SHAPE_FRAME  /ballchain/frame/balls, /ballchain/frame/tip   the per-frame estimate
-  PREFIX_TRUTH        /ballchain/truth/balls, /ballchain/truth/tip   a simulated board's truth
-  PREFIX_STATUS       /diagnostics                diagnostic_msgs/msg/DiagnosticArray: every
+  BALLCHAIN_SHAPE_FRAME  /ballchain/frame/balls, /ballchain/frame/tip   the per-frame estimate
+  BALLCHAIN_TRUTH        /ballchain/truth/balls, /ballchain/truth/tip   a simulated board's truth
+  BALLCHAIN_STATUS       /diagnostics                diagnostic_msgs/msg/DiagnosticArray: every
                                                   status_t counter as a key-value
 
 Header stamps are the messages' own utime (the measurement time); the bag's
@@ -28,12 +29,12 @@ import argparse
 import math
 import os
 import shutil
+import struct
 import sys
 
 from ballchain.msg import raw_field_t, shape_t, status_t
 
 ORIENTATION_VARIANCE_RAD2 = 1e6  # "not estimated"
-STATUS_CHANNEL_SUFFIX = "_STATUS"
 
 
 def _typestore():
@@ -115,7 +116,7 @@ class _Messages:
                                           hardware_id=status.device, values=values)])
 
 
-def convert(log_path, out_dir, prefix="BALLCHAIN", setup=None):
+def convert(log_path, out_dir, prefix="BALLCHAIN_", setup=None):
     """Writes the bag; returns {topic: message count}. ValueError for an unreadable log."""
     import lcm
     from rosbags.rosbag2 import Writer
@@ -128,8 +129,9 @@ def convert(log_path, out_dir, prefix="BALLCHAIN", setup=None):
     noise = [s["noise_T"] for s in setup.sensors] if setup is not None else []
     ts = _typestore()
     msgs = _Messages(ts, names, noise)
-    shape_topics = {prefix + "_SHAPE": "/ballchain", prefix + "_SHAPE_FRAME": "/ballchain/frame",
-                    prefix + "_TRUTH": "/ballchain/truth"}
+    # The server's convention (--channel-prefix): the prefix includes its underscore.
+    shape_topics = {prefix + "SHAPE": "/ballchain", prefix + "SHAPE_FRAME": "/ballchain/frame",
+                    prefix + "TRUTH": "/ballchain/truth"}
     counts, connections = {}, {}
     writer = Writer(out_dir, version=8)
     writer.open()
@@ -142,7 +144,7 @@ def convert(log_path, out_dir, prefix="BALLCHAIN", setup=None):
 
         for event in log:
             try:
-                if event.channel == prefix + "_RAW":
+                if event.channel == prefix + "RAW":
                     for name, field in msgs.fields(raw_field_t.decode(event.data)):
                         write("/ballchain/%s/field" % name, field, event.timestamp)
                 elif event.channel in shape_topics:
@@ -150,9 +152,9 @@ def convert(log_path, out_dir, prefix="BALLCHAIN", setup=None):
                     base = shape_topics[event.channel]
                     write(base + "/balls", msgs.balls(shape), event.timestamp)
                     write(base + "/tip", msgs.tip(shape), event.timestamp)
-                elif event.channel == prefix + STATUS_CHANNEL_SUFFIX:
+                elif event.channel == prefix + "STATUS":
                     write("/diagnostics", msgs.diagnostics(status_t.decode(event.data)), event.timestamp)
-            except ValueError:
+            except (ValueError, struct.error):  # not our type, or truncated
                 counts["(undecodable events)"] = counts.get("(undecodable events)", 0) + 1
     except (IOError, OSError) as e:
         raise ValueError("%s: not a readable LCM log (%s)" % (log_path, e))
@@ -167,7 +169,8 @@ def main(argv=None):
                                 description="Converts a ballchain LCM log (RAW, SHAPE, STATUS) into a ROS 2 bag.")
     p.add_argument("log", help="the LCM log (lcm-logger's, or ballchain_server --log)")
     p.add_argument("out_dir", help="the bag folder to create (must not exist)")
-    p.add_argument("--prefix", default="BALLCHAIN", help="channel prefix of the server (default BALLCHAIN)")
+    p.add_argument("--prefix", default="BALLCHAIN_",
+                   help="channel prefix of the server, as its --channel-prefix (default BALLCHAIN_)")
     p.add_argument("--setup", help="setup file: sensor names and the field covariance from its noise")
     args = p.parse_args(argv)
     try:
@@ -183,12 +186,14 @@ def main(argv=None):
             import ballchain
             setup = ballchain.load_setup(args.setup)
         counts = convert(args.log, args.out_dir, args.prefix, setup)
-    except ValueError as e:
+    except Exception as e:  # noqa: BLE001: one line, and no half-written bag left behind
+        shutil.rmtree(args.out_dir, ignore_errors=True)  # ours: it did not exist before
         print("ballchain.rosbag2: %s" % e, file=sys.stderr)
         return 1
     if not any(topic.startswith("/") for topic in counts):
         shutil.rmtree(args.out_dir, ignore_errors=True)  # ours: it did not exist before
-        print("ballchain.rosbag2: %s holds no %s_RAW, _SHAPE or _STATUS events" % (args.log, args.prefix),
+        print("ballchain.rosbag2: %s holds no %sRAW, %sSHAPE or %sSTATUS events"
+              % (args.log, args.prefix, args.prefix, args.prefix),
               file=sys.stderr)
         return 1
     for topic in sorted(counts):

@@ -110,7 +110,8 @@ nb::dict tare(const Setup& setup, ArrayLike frames_obj, double max_spread_ratio)
   return d;
 }
 
-nb::dict calibrate(const Setup& setup, ArrayLike gammas_obj, ArrayLike frames_obj, const IdentifyOptions& options) {
+// options by value: the fit reads them without the GIL, while Python may change the object.
+nb::dict calibrate(const Setup& setup, ArrayLike gammas_obj, ArrayLike frames_obj, IdentifyOptions options) {
   const std::vector<Eigen::VectorXd> frames = frame_rows(setup, frames_obj);
   const RowMatrix gammas = matrix_arg(gammas_obj, "gammas", static_cast<Eigen::Index>(frames.size()), 2, Finite::kRequired);
   std::vector<LabelledFrame> labelled(frames.size());

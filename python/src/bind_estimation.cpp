@@ -268,7 +268,8 @@ nb::dict run_dict(const std::vector<FilterEstimate>& run) {
   return d;
 }
 
-nb::dict filter_and_smooth_arrays(const Setup& setup, ArrayLike q_obj, ArrayLike t_obj, const FilterOptions& options) {
+// options by value: the run reads them without the GIL, while Python may change the object.
+nb::dict filter_and_smooth_arrays(const Setup& setup, ArrayLike q_obj, ArrayLike t_obj, FilterOptions options) {
   const RigModel rig = rig_model(setup);
   const RowMatrix q = matrix_arg(q_obj, "q", -1, rig.num_channels(), Finite::kAllowNaN);
   const Eigen::VectorXd t = vector_arg(t_obj, "t_s", q.rows(), Finite::kRequired);

@@ -60,8 +60,8 @@ void bind_model(nb::module_& m) {
            nb::sig("def field(self, gamma: numpy.typing.ArrayLike, jacobian: bool = False) -> "
                    "numpy.typing.NDArray[numpy.float64] | "
                    "tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64]]"),
-           "q(gamma), tesla, in each sensor's frame ((3 m,)); with jacobian=True the tuple (q, J), J = dq/dgamma "
-           "(3 m, 2).")
+           "q(gamma), tesla, in each sensor's frame ((3 m,)): the chain's field alone (a sensor reads it plus "
+           "its offset_T); with jacobian=True the tuple (q, J), J = dq/dgamma (3 m, 2).")
       .def("field_batch", &field_batch, "gammas"_a,
            "q for each row of gammas (n, 2): (n, 3 m), computed without the GIL.")
       .def("tip", &tip, "gamma"_a, "jacobian"_a = false,

@@ -19,6 +19,9 @@ using namespace nb::literals;
 
 namespace {
 
+// As setup files (one sensor per 7-bit I2C address).
+constexpr int kMaxCsvSensors = 128;
+
 nb::dict sensor_dict(const SensorSpec& spec, const SensorModel& model) {
   nb::dict d;
   d["name"] = spec.name;
@@ -79,6 +82,12 @@ void write_csv(const std::string& path, ArrayLike field_T, ArrayLike phi_deg, Ar
   if (!phi_deg.is_none()) {
     phi = vector_arg(phi_deg, "phi_deg", n, Finite::kAllowNaN);
     psi = vector_arg(psi_deg, "psi_deg", n, Finite::kAllowNaN);
+    // NaN: unlabelled; an infinite label would make a file read_field_csv refuses.
+    for (Eigen::Index i = 0; i < n; ++i) {
+      if (std::isinf((*phi)[i]) || std::isinf((*psi)[i])) {
+        raise_value_error("phi_deg", "row " + std::to_string(i) + ": a label is infinite (NaN leaves a row unlabelled)");
+      }
+    }
   }
   if (!t_s.is_none()) t = vector_arg(t_s, "t_s", n, Finite::kRequired);
   std::vector<FieldSample> samples(n);
@@ -133,7 +142,9 @@ void bind_setup(nb::module_& m) {
 
   m.def("read_field_csv",
         [](const std::string& path, int num_sensors) {
-          if (num_sensors < 1) raise_value_error("num_sensors", "must be >= 1");
+          if (num_sensors < 1 || num_sensors > kMaxCsvSensors) {
+            raise_value_error("num_sensors", "must be 1.." + std::to_string(kMaxCsvSensors));
+          }
           return field_csv_dict(read_field_csv(path, num_sensors), num_sensors);
         },
         "path"_a, "num_sensors"_a = 4,

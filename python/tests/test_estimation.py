@@ -111,3 +111,18 @@ def test_a_rig_of_five_sensors_runs_the_dynamic_estimator(setup_I):
     assert f.filter_status == "initialised" and np.allclose(f.gamma, gamma, atol=1e-6)
     with pytest.raises(ValueError, match=r"q: expected shape \(15,\)"):
         estimator.track(model.field(gamma)[:12])
+
+
+def test_readings_carry_the_setups_offsets(setup_I):
+    """field() is the chain's field alone; a sensor reads it plus its offset, which the
+    estimator subtracts (a tared setup: every offset non-zero)."""
+    rng = np.random.default_rng(11)
+    background = rng.normal(0.0, 30e-6, 12)
+    tared = bc.tare(setup_I, noisy(setup_I, np.tile(background, (300, 1)), seed=12))["setup"]
+    offsets = np.concatenate([s["offset_T"] for s in tared.sensors])
+    model = bc.FieldModel(tared)
+    gamma = bc.gamma_from_phi_psi(0.4, 1.1)
+    np.testing.assert_array_equal(model.field(gamma), bc.FieldModel(setup_I).field(gamma))
+    e = bc.ShapeEstimator(tared).estimate(model.field(gamma) + offsets)
+    assert e.usable and np.allclose(e.gamma, gamma, atol=1e-6)
+    assert bc.ShapeEstimator(tared).estimate(model.field(gamma)).status == "model_mismatch"

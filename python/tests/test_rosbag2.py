@@ -55,6 +55,7 @@ def recorded_log(tmp_path, setup_I):
     status.utime, status.device_connected, status.device, status.frames_ok = T0_US, True, "/dev/pts/3", 100
     log.write_event(T0_US + 200000, "BALLCHAIN_STATUS", status.encode())
     log.write_event(T0_US + 200001, "SOMETHING_ELSE", b"ignored")
+    log.write_event(T0_US + 200002, "BALLCHAIN_SHAPE", shape_message(model, [0.0, 0.0], 0, T0_US).encode()[:20])
     log.close()
     return path, model
 
@@ -69,6 +70,7 @@ def test_bag_reads_back(tmp_path, recorded_log):
     out = run_module(log_path, bag, "--setup", bc.calib_file("paper_config_I.yaml"))
     assert out.returncode == 0, out.stderr
     assert "/ballchain/s0/field" in out.stdout
+    assert "1  (undecodable events)" in out.stdout  # the truncated one: counted, not a traceback
 
     typestore = get_typestore(Stores.ROS2_HUMBLE)
     with Reader(bag) as reader:
@@ -115,7 +117,7 @@ def test_errors(tmp_path, recorded_log):
     not_a_log.write_text("hello\n")
     out = run_module(str(not_a_log), str(tmp_path / "bag1"))
     assert out.returncode == 1 and "ballchain.rosbag2:" in out.stderr and out.stderr.count("\n") == 1
-    out = run_module(log_path, str(tmp_path / "bag2"), "--prefix", "OTHER")
+    out = run_module(log_path, str(tmp_path / "bag2"), "--prefix", "OTHER_")
     assert out.returncode == 1 and "holds no OTHER_RAW" in out.stderr
     assert not os.path.exists(tmp_path / "bag2")
     os.mkdir(tmp_path / "exists")

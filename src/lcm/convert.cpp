@@ -146,5 +146,6 @@ const char* status_text(const shape_t& m) {
   }
 }
 
+static_assert(kMaxBallsInMessage == FieldModel::kMaxBalls, "decode_checked.hpp: the model's ball limit");
 
 }  // namespace ballchain::lcm

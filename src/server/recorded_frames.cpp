@@ -3,10 +3,10 @@
 
 #include <algorithm>
 #include <cmath>
-#include <exception>
 #include <limits>
 #include <utility>
 
+#include "ballchain/lcm/decode_checked.hpp"
 #include "ballchain/raw_field_t.hpp"
 
 namespace ballchain::server {
@@ -16,18 +16,10 @@ RecordedFrames::RecordedFrames(std::vector<int> addresses) : addresses_(std::mov
 RecordedFrames::Result RecordedFrames::convert(const void* data, int size, std::int64_t arrival_ns,
                                                QueuedFrame* out) {
   raw_field_t raw;
-  try {
-    if (raw.decode(data, 0, size) < 0) return Result::kUndecodable;
-  } catch (const std::exception&) {  // num_sensors -1: the generated decoder resizes to SIZE_MAX
-    return Result::kMalformed;
-  }
-  const std::size_t n = raw.num_sensors < 0 ? 0 : static_cast<std::size_t>(raw.num_sensors);
-  if (raw.num_sensors < 0 || raw.num_sensors > io::kMaxSensors || raw.field_T.size() != n ||
-      raw.sensor_status.size() != n || raw.sample_utime.size() != n) {
-    return Result::kMalformed;
-  }
-  for (const std::vector<double>& xyz : raw.field_T) {
-    if (xyz.size() != 3) return Result::kMalformed;
+  switch (lcm::decode_checked(data, size, raw)) {
+    case lcm::Decoded::kOk: break;
+    case lcm::Decoded::kUndecodable: return Result::kUndecodable;
+    case lcm::Decoded::kMalformed: return Result::kMalformed;
   }
   // Times within 2^56 us (2,000 years) of the epoch: the clock arithmetic
   // (differences, the mean of the sample times) cannot overflow.

@@ -74,7 +74,7 @@ if(TARGET ballchain_server_engine)
   set(fuzz_replay_exe ${CMAKE_CURRENT_BINARY_DIR}/fuzz_replay_log)
   add_custom_command(
     OUTPUT ${fuzz_replay_exe}
-    COMMAND ${BALLCHAIN_CLANGXX} -std=c++17 ${fuzz_flags} -I${server_dir}/include
+    COMMAND ${BALLCHAIN_CLANGXX} -std=c++17 ${fuzz_flags} -I${server_dir}/include -I${PROJECT_SOURCE_DIR}/src/lcm/include
             -I${CMAKE_BINARY_DIR}/src/lcm/gen/cpp ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_replay_log.cpp
             ${server_dir}/recorded_frames.cpp -llcm -o ${fuzz_replay_exe}
     DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_replay_log.cpp ${server_dir}/recorded_frames.cpp
@@ -82,6 +82,7 @@ if(TARGET ballchain_server_engine)
             ${server_dir}/include/ballchain/server/frame_ring.hpp
             ${PROJECT_SOURCE_DIR}/src/io/include/ballchain/io/frame_stream.hpp
             ${PROJECT_SOURCE_DIR}/src/io/include/ballchain/io/board_clock.hpp
+            ${PROJECT_SOURCE_DIR}/src/lcm/include/ballchain/lcm/decode_checked.hpp
             ${PROJECT_SOURCE_DIR}/lcmtypes/ballchain/raw_field_t.lcm
     COMMENT "clang libFuzzer: fuzz_replay_log"
     VERBATIM)

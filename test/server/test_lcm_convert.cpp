@@ -99,3 +99,49 @@ TEST(LcmConvert, TruthShapeHasTheModelsBallsAndTip) {
 }
 
 }  // namespace
+
+// A received message is not trusted: lcm-gen's decoder resizes to the count
+// field first, so a count of -1 throws out of it (and out of LCM's dispatch
+// in a typed subscription); decode_checked says kMalformed instead.
+TEST(LcmConvert, DecodeCheckedRefusesBadCounts) {
+  auto encoded = [](const auto& m) {
+    std::vector<std::uint8_t> buffer(static_cast<std::size_t>(m.getEncodedSize()));
+    EXPECT_EQ(m.encode(buffer.data(), 0, static_cast<int>(buffer.size())), static_cast<int>(buffer.size()));
+    return buffer;
+  };
+  ballchain::shape_t good{};  // lcm-gen's types leave members uninitialised
+  good.num_balls = 2;
+  good.ball_m = {{0.0, 0.1, 0.2}, {0.3, 0.4, 0.5}};
+  good.seq = 42;
+  std::vector<std::uint8_t> bytes = encoded(good);
+  ballchain::shape_t out{};
+  ASSERT_EQ(ballchain::lcm::decode_checked(bytes.data(), static_cast<int>(bytes.size()), out),
+            ballchain::lcm::Decoded::kOk);
+  EXPECT_EQ(out.seq, 42);
+  EXPECT_EQ(out.ball_m, good.ball_m);
+  EXPECT_EQ(ballchain::lcm::decode_checked(bytes.data(), static_cast<int>(bytes.size()) - 5, out),
+            ballchain::lcm::Decoded::kUndecodable);
+
+  // A count of -1: patch num_balls (int16, big-endian, after the 8-byte
+  // fingerprint and utime, seq, gamma, phi, psi, tip: byte 76) of a valid one.
+  ballchain::shape_t empty{};
+  bytes = encoded(empty);
+  bytes[76] = bytes[77] = 0xFF;
+  EXPECT_ANY_THROW(out.decode(bytes.data(), 0, static_cast<int>(bytes.size())));
+  EXPECT_EQ(ballchain::lcm::decode_checked(bytes.data(), static_cast<int>(bytes.size()), out),
+            ballchain::lcm::Decoded::kMalformed);
+
+  ballchain::shape_t too_many{};
+  too_many.num_balls = static_cast<std::int16_t>(ballchain::lcm::kMaxBallsInMessage + 1);
+  too_many.ball_m = std::vector<std::vector<double>>(too_many.num_balls, std::vector<double>(3, 0.0));
+  bytes = encoded(too_many);
+  EXPECT_EQ(ballchain::lcm::decode_checked(bytes.data(), static_cast<int>(bytes.size()), out),
+            ballchain::lcm::Decoded::kMalformed);
+
+  // raw_field_t: num_sensors (int8) after the fingerprint, utime, board_utime, seq: byte 28.
+  ballchain::raw_field_t raw{};
+  bytes = encoded(raw);
+  bytes[28] = 0xFD;  // -3
+  EXPECT_EQ(ballchain::lcm::decode_checked(bytes.data(), static_cast<int>(bytes.size()), raw),
+            ballchain::lcm::Decoded::kMalformed);
+}

@@ -11,6 +11,8 @@ export class ScrollingPlot {
   }
 
   add(t, errorMm, chiPct) {
+    // Time ran backwards: a restarted view (its clock starts at 0); start over.
+    if (this.points.length > 0 && t < this.points[this.points.length - 1].t) this.points.length = 0;
     this.points.push({ t, errorMm, chiPct });
     while (this.points.length > 0 && this.points[0].t < t - this.spanS) this.points.shift();
   }

@@ -173,6 +173,8 @@ function setLine(line, points_m) {
 
 function updateTrail(view, t, shape) {
   const pts = view.trailPoints;
+  // Time ran backwards: a restarted view (its clock starts at 0); start over.
+  if (pts.length > 0 && t < pts[pts.length - 1].t) pts.length = 0;
   if (shape) pts.push({ t, p: shape.tip_m });
   while (pts.length > 0 && (pts[0].t < t - TRAIL_S || pts.length > TRAIL_CAPACITY)) pts.shift();
   return setLine(view.trail, pts.map((q) => q.p));

@@ -11,6 +11,7 @@
 
 #include "ballchain/field_model.hpp"
 #include "ballchain/io/frame_stream.hpp"
+#include "ballchain/lcm/decode_checked.hpp"
 #include "ballchain/raw_field_t.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_t.hpp"
