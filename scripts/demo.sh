@@ -64,10 +64,12 @@ if [ -z "${BALLCHAIN_DEMO_IN_NETNS:-}" ]; then
     for ns in "unshare -n" "unshare -rn"; do
       if $ns true 2>/dev/null; then
         export BALLCHAIN_DEMO_IN_NETNS=1
+        # (Appended with if: an array assignment with $(false) in it fails under set -e.)
         netns_demo=($ns bash -c 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$0" "$@"'
           "$0" --setup "$setup" --rate-hz "$rate_hz" --noise-uT "$noise_uT" --baud "$baud"
-          --duration-s "$duration_s" ${device:+--device "$device"} $([ "$simavr" = 1 ] && echo --simavr)
-          $([ "$view" = 1 ] && echo --view))
+          --duration-s "$duration_s" ${device:+--device "$device"})
+        if [ "$simavr" = 1 ]; then netns_demo+=(--simavr); fi
+        if [ "$view" = 1 ]; then netns_demo+=(--view); fi
         if [ "$view" = 1 ]; then
           # Bind the page's port in this namespace, keep the socket open
           # across exec (BALLCHAIN_VIEW_FD) and enter the private one.

@@ -70,6 +70,23 @@ add_test(NAME install_and_consume
     -P ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer/run.cmake)
 set_tests_properties(install_and_consume PROPERTIES LABELS "install" TIMEOUT 600)
 
+# The README's command 1 as a user runs it, for a few seconds (its build is
+# a no-op by the time ctest runs): the estimates reach the monitor, and with
+# --view the page's address is printed. demo.sh builds build/release, so only
+# there.
+if(PROJECT_BINARY_DIR STREQUAL "${PROJECT_SOURCE_DIR}/build/release" AND TARGET ballchain_server
+   AND TARGET ballchain_sim)
+  set(demo ${PROJECT_SOURCE_DIR}/scripts/demo.sh)
+  add_test(NAME demo_runs
+    COMMAND bash -c "out=$(\"$0\" --seconds 3 2>&1) || { echo \"$out\"; exit 1; }; echo \"$out\"; grep -Eq 'monitor: filter \\(SHAPE\\): [1-9][0-9]* estimates' <<<\"$out\"" ${demo})
+  set_tests_properties(demo_runs PROPERTIES LABELS "demo" TIMEOUT 300 RUN_SERIAL TRUE)
+  if(TARGET ballchain_view)
+    add_test(NAME demo_view_runs
+      COMMAND bash -c "out=$(\"$0\" --view --view-port 0 --seconds 3 2>&1) || { echo \"$out\"; exit 1; }; echo \"$out\"; grep -Eq '^view: http://127.0.0.1:[0-9]+/$' <<<\"$out\"" ${demo})
+    set_tests_properties(demo_view_runs PROPERTIES LABELS "demo" TIMEOUT 300 RUN_SERIAL TRUE)
+  endif()
+endif()
+
 # Tests of the other components live with their own CMakeLists.
 foreach(sub wire sim io server fuzz analysis view)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
