@@ -32,6 +32,8 @@ import shutil
 import struct
 import sys
 
+import numpy as np
+
 from ballchain.msg import raw_field_t, shape_t, status_t
 
 ORIENTATION_VARIANCE_RAD2 = 1e6  # "not estimated"
@@ -73,7 +75,6 @@ class _Messages:
 
     def fields(self, raw):
         """(sensor name, MagneticField) per sensor with a reading."""
-        import numpy as np
         out = []
         for j in range(raw.num_sensors):
             b = raw.field_T[j]
@@ -98,7 +99,6 @@ class _Messages:
                               poses=[self._pose(p) for p in shape.ball_m[:shape.num_balls]])
 
     def tip(self, shape):
-        import numpy as np
         cov = np.zeros((6, 6))
         cov[:3, :3] = np.array(shape.tip_cov_m2)
         cov[3, 3] = cov[4, 4] = cov[5, 5] = ORIENTATION_VARIANCE_RAD2

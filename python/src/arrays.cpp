@@ -48,14 +48,14 @@ void raise_value_error(const char* name, const std::string& problem) {
   throw nb::value_error((std::string(name) + ": " + problem).c_str());
 }
 
-void read_vector(ArrayLike array_like, const char* name, Eigen::Index size, Finite finite, Eigen::VectorXd& out) {
+void read_vector(ArrayLike array_like, const char* name, Finite finite, Eigen::Ref<Eigen::VectorXd> out) {
+  const Eigen::Index size = out.size();
   nb::object keep_alive;
   const Float64Array a = as_float64(array_like.obj, name, keep_alive);
   if (a.ndim() != 1 || static_cast<Eigen::Index>(a.shape(0)) != size) {
     raise_value_error(name, "expected shape (" + std::to_string(size) + ",), got " + shape_string(a));
   }
   check_finite(a.data(), a.size(), name, finite);
-  if (out.size() != size) out.resize(size);
   out = Eigen::Map<const Eigen::VectorXd>(a.data(), size);
 }
 

@@ -29,12 +29,12 @@ struct ArrayLike {
 /// (the estimator's convention), a shape or a time must be finite.
 enum class Finite { kRequired, kAllowNaN };
 
-/// Reads a 1-D argument of `size` entries into `out` (resized only when the
-/// size differs: no allocation on a hot path that reuses `out`).
-void read_vector(ArrayLike obj, const char* name, Eigen::Index size, Finite finite, Eigen::VectorXd& out);
+/// Reads a 1-D argument of out.size() entries into `out` (a fixed-size or
+/// pre-sized vector: the hot path copies once and never allocates).
+void read_vector(ArrayLike obj, const char* name, Finite finite, Eigen::Ref<Eigen::VectorXd> out);
 inline Eigen::VectorXd vector_arg(ArrayLike obj, const char* name, Eigen::Index size, Finite finite) {
-  Eigen::VectorXd out;
-  read_vector(obj, name, size, finite, out);
+  Eigen::VectorXd out(size);
+  read_vector(obj, name, finite, out);
   return out;
 }
 

@@ -26,6 +26,15 @@ namespace {
 
 constexpr int kFourSensors = 12;
 
+// The fixed-size instantiation for a four-sensor rig, else the dynamic one.
+template <template <int> class Sized>
+using SizedFor = std::variant<Sized<kFourSensors>, Sized<Eigen::Dynamic>>;
+template <template <int> class Sized, typename... Args>
+SizedFor<Sized> make_for(const RigModel& rig, const Args&... args) {
+  if (rig.num_channels() == kFourSensors) return SizedFor<Sized>(std::in_place_index<0>, rig, args...);
+  return SizedFor<Sized>(std::in_place_index<1>, rig, args...);
+}
+
 /// An Estimate from ShapeFilter: the filter's posterior as an Estimate, and
 /// the filter's own outputs (FilterEstimate) beside it.
 struct FilterResult : ShapeEstimate {
@@ -89,7 +98,7 @@ void bind_estimate(nb::module_& m) {
 template <int N>
 class Estimator {
  public:
-  explicit Estimator(const RigModel& rig) : estimator_(rig) {}
+  explicit Estimator(const RigModel& rig) : estimator_(rig) { q_.resize(estimator_.num_channels()); }
   ShapeEstimate estimate(ArrayLike q) { return estimator_.estimate(read(q)); }
   ShapeEstimate track(ArrayLike q) { return estimator_.track(read(q)); }
   int num_channels() const { return estimator_.num_channels(); }
@@ -98,18 +107,16 @@ class Estimator {
  private:
   // NaN is a dropped channel (the estimator's convention), so it passes.
   const typename ShapeEstimator<N>::Channels& read(ArrayLike q) {
-    read_vector(q, "q", estimator_.num_channels(), Finite::kAllowNaN, scratch_);
-    q_ = scratch_;
+    read_vector(q, "q", Finite::kAllowNaN, q_);
     return q_;
   }
   ShapeEstimator<N> estimator_;
-  Eigen::VectorXd scratch_;
-  typename ShapeEstimator<N>::Channels q_;
+  typename ShapeEstimator<N>::Channels q_;  // the sample, sized once
 };
 
 class PyShapeEstimator {
  public:
-  explicit PyShapeEstimator(const Setup& setup) : impl_(make(rig_model(setup))) {}
+  explicit PyShapeEstimator(const Setup& setup) : impl_(make_for<Estimator>(rig_model(setup))) {}
   ShapeEstimate estimate(ArrayLike q) {
     return std::visit([&](auto& e) { return e.estimate(q); }, impl_);
   }
@@ -120,12 +127,7 @@ class PyShapeEstimator {
   int grid_size() const { return std::visit([](const auto& e) { return e.grid_size(); }, impl_); }
 
  private:
-  using Impl = std::variant<Estimator<kFourSensors>, Estimator<Eigen::Dynamic>>;
-  static Impl make(const RigModel& rig) {
-    if (rig.num_channels() == kFourSensors) return Impl(std::in_place_index<0>, rig);
-    return Impl(std::in_place_index<1>, rig);
-  }
-  Impl impl_;
+  SizedFor<Estimator> impl_;
 };
 
 void bind_estimator(nb::module_& m) {
@@ -201,10 +203,11 @@ void bind_filter_estimate(nb::module_& m) {
 template <int N>
 class Filter {
  public:
-  Filter(const RigModel& rig, const FilterOptions& options) : filter_(rig, options) {}
+  Filter(const RigModel& rig, const FilterOptions& options) : filter_(rig, options) {
+    q_.resize(filter_.num_channels());
+  }
   FilterResult update(ArrayLike q, double t_s, std::uint64_t exclude) {
-    read_vector(q, "q", filter_.num_channels(), Finite::kAllowNaN, scratch_);
-    q_ = scratch_;
+    read_vector(q, "q", Finite::kAllowNaN, q_);
     return FilterResult(filter_.update(q_, t_s, exclude));
   }
   void reset() { filter_.reset(); }
@@ -212,13 +215,13 @@ class Filter {
 
  private:
   ShapeFilter<N> filter_;
-  Eigen::VectorXd scratch_;
-  typename ShapeFilter<N>::Channels q_;
+  typename ShapeFilter<N>::Channels q_;  // the sample, sized once
 };
 
 class PyShapeFilter {
  public:
-  PyShapeFilter(const Setup& setup, const FilterOptions& options) : impl_(make(rig_model(setup), options)) {}
+  PyShapeFilter(const Setup& setup, const FilterOptions& options)
+      : impl_(make_for<Filter>(rig_model(setup), options)) {}
   FilterResult update(ArrayLike q, double t_s, std::uint64_t exclude) {
     if (!std::isfinite(t_s)) raise_value_error("t_s", "not finite");
     return std::visit([&](auto& f) { return f.update(q, t_s, exclude); }, impl_);
@@ -229,12 +232,7 @@ class PyShapeFilter {
   int num_channels() const { return std::visit([](const auto& f) { return f.num_channels(); }, impl_); }
 
  private:
-  using Impl = std::variant<Filter<kFourSensors>, Filter<Eigen::Dynamic>>;
-  static Impl make(const RigModel& rig, const FilterOptions& options) {
-    if (rig.num_channels() == kFourSensors) return Impl(std::in_place_index<0>, rig, options);
-    return Impl(std::in_place_index<1>, rig, options);
-  }
-  Impl impl_;
+  SizedFor<Filter> impl_;
 };
 
 // One frame per row: gamma (n, 2), phi_rad, psi_rad, chi (n,), tip_m (n, 3),

@@ -32,10 +32,10 @@ RowMatrix field_batch(const PyFieldModel& model, ArrayLike gammas_obj) {
   const RowMatrix gammas = matrix_arg(gammas_obj, "gammas", -1, 2, Finite::kRequired);
   RowMatrix q(gammas.rows(), model.num_channels());
   nb::gil_scoped_release release;
-  Eigen::VectorXd q_row(model.num_channels());
   for (Eigen::Index i = 0; i < gammas.rows(); ++i) {
+    // Row-major: row i is contiguous, the model writes it in place.
+    Eigen::Map<Eigen::VectorXd> q_row(q.row(i).data(), q.cols());
     model.evaluate(Eigen::Vector2d(gammas.row(i).transpose()), q_row);
-    q.row(i) = q_row.transpose();
   }
   return q;
 }
