@@ -14,6 +14,8 @@
 #include <simavr/sim_interrupts.h>
 #include <simavr/sim_io.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
@@ -24,7 +26,7 @@ namespace ballchain::sim {
 
 namespace {
 constexpr uint32_t kCpuHz = 16000000;
-constexpr uint64_t kUartInjectCycles = 320;  // 20 us between host bytes
+constexpr uint64_t kUartByteCycles = 160;    // 10 bits at 1 Mbaud: the line's limit
 constexpr uint16_t kTccr0b = 0x45;            // Timer0 clock select (micros())
 
 // TWCR bits.
@@ -131,12 +133,16 @@ double SimavrBoard::now_s() const { return static_cast<double>(avr_->cycle) / kC
 
 void SimavrBoard::send_to_board(const uint8_t* data, size_t n) { to_board_.insert(to_board_.end(), data, data + n); }
 
+void SimavrBoard::set_uart_rx_gap(double gap_s) {
+  inject_gap_cycles_ = std::max<uint64_t>(kUartByteCycles, static_cast<uint64_t>(std::llround(gap_s * kCpuHz)));
+}
+
 bool SimavrBoard::run_until(double t_s) {
   const uint64_t target = static_cast<uint64_t>(t_s * kCpuHz);
   while (avr_->cycle < target) {
     const int state = avr_run(avr_);
     if (state == cpu_Done || state == cpu_Crashed) return false;
-    if (!to_board_.empty() && avr_->cycle - last_inject_cycle_ >= kUartInjectCycles) {
+    if (!to_board_.empty() && avr_->cycle - last_inject_cycle_ >= inject_gap_cycles_) {
       avr_raise_irq(uart_in_, to_board_.front());
       to_board_.pop_front();
       last_inject_cycle_ = avr_->cycle;

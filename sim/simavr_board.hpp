@@ -75,8 +75,14 @@ class SimavrBoard {
   Mlx90393Model& sensor(int i) { return *sensors_[i]; }
   const Mlx90393Model& sensor(int i) const { return *sensors_[i]; }
   void set_uart_sink(UartSink sink) { sink_ = std::move(sink); }
-  /// Queues bytes for the firmware's UART receiver (one every 20 us).
+  /// Queues bytes for the firmware's UART receiver (one every 20 us unless
+  /// set_uart_rx_gap() says otherwise).
   void send_to_board(const uint8_t* data, size_t n);
+  /// The time between two queued bytes on the firmware's RX line (at least
+  /// one UART byte time at 1 Mbaud, 10 us): 1 / rate for a steady stream.
+  void set_uart_rx_gap(double gap_s);
+  /// Bytes queued by send_to_board() not yet delivered.
+  size_t uart_rx_pending() const { return to_board_.size(); }
 
   /// Runs the CPU until emulated time t_s. False if the firmware crashed or
   /// stopped.
@@ -158,6 +164,7 @@ class SimavrBoard {
   UartSink sink_;
   std::deque<uint8_t> to_board_;
   uint64_t last_inject_cycle_ = 0;
+  uint64_t inject_gap_cycles_ = 320;  // 20 us
   uint64_t i2c_bytes_ = 0;
   uint64_t transactions_ = 0;
 

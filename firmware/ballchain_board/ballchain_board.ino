@@ -19,7 +19,9 @@
 // Host commands: QUERY_INFO, RESET_SENSORS, SET_SETTINGS (all sensors or
 // one; refused with an ERROR frame when the datasheet forbids the
 // combination, the old settings staying). INFO at start, once a second and
-// after every command.
+// after commands (one answer per 5 ms however many arrive). At most
+// kCommandBytesPerLoop input bytes are decoded per loop pass, so input at
+// any rate leaves the sensors served.
 //
 // Board: ATmega328P 16 MHz (Uno, Nano). Builds in the Arduino IDE (the src/
 // folder is compiled with the sketch) and headless with arduino-mk (Makefile).
@@ -60,6 +62,14 @@ constexpr uint16_t kStagger_us = 350;
 // STOP: 20 bit times at 400 kHz, plus the interrupt's turns).
 constexpr uint16_t kCommandLead_us = 60;
 constexpr uint16_t kTxStallPolls = 2000;  // >= 4 cycles each: > 0.5 ms
+// Host bytes decoded per main-loop pass: a loop pass takes tens of
+// microseconds when no sensor is due, so this keeps up with any command
+// rate a host needs while bounding the time taken from the sensors (at
+// 45 kB/s of input: 8 bytes per pass gave 420 frames/s, 2 give 457).
+constexpr uint8_t kCommandBytesPerLoop = 2;
+// INFO answers to commands are at least this far apart (<= 200 INFO/s, an
+// eighth of the UART), coalescing a burst of commands into one answer.
+constexpr uint16_t kInfoAnswerGap_us = 5000;
 
 // Where a sensor is in its life cycle.
 enum class Phase : uint8_t {
@@ -101,6 +111,8 @@ uint32_t frame_opened_us = 0;
 uint32_t last_frame_ms = 0;
 uint32_t seq = 0;
 uint32_t last_info_ms = 0;
+uint32_t last_info_us = 0;
+bool info_wanted = false;  // a command asked for INFO (maybe_send_info)
 
 // Transmission: frames are encoded in tx_frame, queued whole in txq and
 // written to the UART data register one byte at a time by pump_tx(), from
@@ -522,23 +534,30 @@ void apply_settings(const ballchain_wire_settings_t& w) {
   }
 }
 
+// Takes at most kCommandBytesPerLoop bytes from the UART, so that a stream
+// of input (garbage, a command flood, or the board's own output echoed back
+// by a terminal) never keeps the sensors waiting: what does not fit in the
+// 64-byte receive buffer meanwhile is dropped by the UART driver.
 void poll_commands() {
-  while (Serial.available() > 0) {
+  for (uint8_t taken = 0; taken < kCommandBytesPerLoop && Serial.available() > 0; ++taken) {
     const uint8_t b = static_cast<uint8_t>(Serial.read());
     if (ballchain_wire_decoder_push(&rx_decoder, b) != BALLCHAIN_WIRE_OK) continue;
     ballchain_wire_settings_t w;
     switch (rx_decoder.type) {
       case BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO:
-        send_info();
+        info_wanted = true;
         break;
       case BALLCHAIN_WIRE_TYPE_CMD_RESET_SENSORS:
         reset_all();
-        send_info();
+        info_wanted = true;
         break;
       case BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS:
-        if (!ballchain_wire_unpack_settings(rx_decoder.buffer, rx_decoder.length, &w)) break;
+        if (!ballchain_wire_unpack_settings(rx_decoder.buffer, rx_decoder.length, &w)) {
+          send_error(rx_decoder.length > 0 ? rx_decoder.buffer[0] : 0, BALLCHAIN_ERROR_BAD_SETTINGS, 0, 0);
+          break;
+        }
         apply_settings(w);
-        send_info();
+        info_wanted = true;
         break;
       default:
         break;
@@ -564,14 +583,24 @@ void setup() {
   last_frame_ms = last_info_ms;
 }
 
+// The INFO that answers commands, at most one per kInfoAnswerGap_us however
+// many arrive (a flood of commands must not crowd DATA off the UART), and
+// the periodic one.
+void maybe_send_info() {
+  const uint32_t now_us = micros();
+  const bool periodic = millis() - last_info_ms >= kInfoPeriod_ms;
+  const bool answer = info_wanted && now_us - last_info_us >= kInfoAnswerGap_us;
+  if (!periodic && !answer) return;
+  send_info();
+  info_wanted = false;
+  last_info_us = now_us;
+  last_info_ms = millis();
+}
+
 void loop() {
   poll_commands();
   pump_tx();
-  const uint32_t now_ms = millis();
-  if (now_ms - last_info_ms >= kInfoPeriod_ms) {
-    last_info_ms = now_ms;
-    send_info();
-  }
+  maybe_send_info();
   for (uint8_t i = 0; i < kNumSensors; ++i) service_sensor(i);
   if (bus.take_bus_cleared()) send_error(0, BALLCHAIN_ERROR_BUS_CLEARED, 0, 0);
   maybe_send_frame();

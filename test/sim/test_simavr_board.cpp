@@ -56,8 +56,10 @@ std::string problems(const WindowStats& w, int j) {
   return s;
 }
 
-// The per-sensor checks of a window for a present sensor.
-void expect_valid(const WindowStats& w, int j, double min_valid_per_s) {
+// The per-sensor checks of a window for a present sensor; at most
+// `max_utime_bad` of the OK samples may carry a sample_utime off their
+// conversion's end (0 but under a flood of input, see there).
+void expect_valid(const WindowStats& w, int j, double min_valid_per_s, double max_utime_bad = 0) {
   const auto& s = w.sensors[j];
   ASSERT_GT(s.frames, 0) << "sensor " << j << ": no DATA frame in the window";
   EXPECT_GE(s.ok, 0.95 * s.frames) << "sensor " << j << ": " << s.ok << " of " << s.frames
@@ -66,7 +68,7 @@ void expect_valid(const WindowStats& w, int j, double min_valid_per_s) {
   EXPECT_GE(s.valid_per_s, min_valid_per_s) << "sensor " << j;
   EXPECT_EQ(s.unmatched, 0) << "sensor " << j << ": OK samples no conversion delivered" << problems(w, j);
   EXPECT_EQ(s.field_bad, 0) << "sensor " << j << ": fields off the forward model" << problems(w, j);
-  EXPECT_EQ(s.utime_bad, 0) << "sensor " << j << ": sample_utime off the conversion end (min "
+  EXPECT_LE(s.utime_bad, max_utime_bad * s.ok) << "sensor " << j << ": sample_utime off the conversion end (min "
                             << s.utime_err_min_us << " us, max " << s.utime_err_max_us << " us)" << problems(w, j);
   EXPECT_EQ(s.settings_bad, 0) << "sensor " << j << problems(w, j);
 }
@@ -557,6 +559,184 @@ TEST(SimavrBoard, ADeadSlaveHoldingSdaLowDoesNotHangTheBoard) {
               clears.size() - clears_before, ds.size(), gap * 1e3, cleared);
   EXPECT_EQ(rig.dec.stats.frames_bad_crc, 0u);
   EXPECT_EQ(rig.seq_gaps(), 0);
+}
+
+
+// ---- every legal setting, and input that never stops ----------------------
+
+// The datasheet's measurement sequence for x, y, z at (OSR, DIG_FILT):
+// T_STBY + T_ACTIVE + 3 T_CONVM + T_CONV_END, in double (the firmware's
+// 16-bit arithmetic once wrapped at OSR 3 / DIG_FILT 7: 66560 -> 1024).
+double datasheet_period_us(int osr, int dig_filt) {
+  return 220 + 360 + 3 * (67 + 64.0 * std::pow(2, osr) * (2 + std::pow(2, dig_filt))) + 100;
+}
+
+struct OsrDigFilt {
+  int osr, dig_filt;
+};
+std::vector<OsrDigFilt> allowed_pairs() {
+  std::vector<OsrDigFilt> out;
+  for (int osr = 0; osr <= 3; ++osr)
+    for (int df = 0; df <= 7; ++df) {
+      ballchain_wire_settings_t s{};
+      s.gain_sel = 7;
+      s.hallconf = 0xC;
+      s.osr = static_cast<uint8_t>(osr);
+      s.dig_filt = static_cast<uint8_t>(df);
+      if (ballchain_wire_settings_allowed(&s) == 1) out.push_back({osr, df});
+    }
+  return out;
+}
+
+class EverySetting : public ::testing::TestWithParam<OsrDigFilt> {};
+
+// Each of the 29 pairs the datasheet allows at HALLCONF 0xC, set by
+// SET_SETTINGS: INFO states the datasheet period (16-bit field: 65535 for
+// longer), and every sensor delivers one OK sample per period at those
+// settings, as the DATA frames do. The slow settings run a few periods only
+// (4 or more, at least 0.2 s).
+TEST_P(EverySetting, EverySensorDeliversAtItsDatasheetPeriod) {
+  const OsrDigFilt p = GetParam();
+  const double period_s = datasheet_period_us(p.osr, p.dig_filt) * 1e-6;
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.3));
+  ballchain_wire_settings_t set{};
+  set.gain_sel = 7;
+  set.hallconf = 0xC;
+  set.osr = static_cast<uint8_t>(p.osr);
+  set.dig_filt = static_cast<uint8_t>(p.dig_filt);
+  const double t_cmd = rig.board->now_s();
+  rig.send_settings(set);
+  ASSERT_TRUE(rig.run_until(t_cmd + 0.05));
+  const auto infos = rig.infos(t_cmd);
+  ASSERT_FALSE(infos.empty()) << "INFO answers SET_SETTINGS";
+  for (int j = 0; j < 4; ++j) {
+    EXPECT_EQ(infos.front().second.sensors[j].osr, p.osr);
+    EXPECT_EQ(infos.front().second.sensors[j].dig_filt, p.dig_filt);
+    EXPECT_NEAR(infos.front().second.sensors[j].period_us, std::min(65535.0, period_s * 1e6), 1.0) << j;
+  }
+  // Settled after the new SB (aligned: up to a period) and a first sample;
+  // the window holds k or k + 1 frames.
+  const int k = std::max(4, static_cast<int>(std::ceil(0.2 / period_s)));
+  const double t0 = t_cmd + 3 * period_s + 0.02, t1 = t0 + (k + 0.5) * period_s;
+  const WindowStats w = rig.run_window(t0, t1);
+  print_window(("OSR " + std::to_string(p.osr) + ", DIG_FILT " + std::to_string(p.dig_filt)).c_str(), w);
+  EXPECT_GE(w.frames, k);
+  EXPECT_LE(w.frames, k + 1);
+  for (int j = 0; j < 4; ++j) {
+    expect_valid(w, j, 0.95 * k / (t1 - t0));
+    EXPECT_EQ(w.sensors[j].ok, w.frames) << "sensor " << j << ": every frame OK";
+  }
+  for (const auto& x : rig.data(t0, t1))
+    for (int j = 0; j < 4; ++j) {
+      EXPECT_EQ(x.d.sensors[j].osr, p.osr);
+      EXPECT_EQ(x.d.sensors[j].dig_filt, p.dig_filt);
+    }
+  EXPECT_TRUE(rig.errors(t_cmd).empty()) << "no ERROR frame after the settings";
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+INSTANTIATE_TEST_SUITE_P(SimavrBoard, EverySetting, ::testing::ValuesIn(allowed_pairs()),
+                         [](const ::testing::TestParamInfo<OsrDigFilt>& i) {
+                           return "Osr" + std::to_string(i.param.osr) + "DigFilt" + std::to_string(i.param.dig_filt);
+                         });
+
+// Bytes arriving steadily on RX at `bytes_per_s` from 0.5 s to the end of the
+// window [0.7, 2.7] s: `fill(i)` gives byte i.
+WindowStats run_with_input(BoardRig& rig, double bytes_per_s, const std::function<uint8_t(size_t)>& fill) {
+  EXPECT_TRUE(rig.run_until(0.5));
+  const auto n = static_cast<size_t>(bytes_per_s * 2.3);
+  std::vector<uint8_t> bytes(n);
+  for (size_t i = 0; i < n; ++i) bytes[i] = fill(i);
+  rig.board->set_uart_rx_gap(1.0 / bytes_per_s);
+  rig.board->send_to_board(bytes.data(), bytes.size());
+  const WindowStats w = rig.run_window(0.7, 2.7);
+  EXPECT_GT(rig.board->uart_rx_pending(), 0u) << "the input lasted the whole window";
+  return w;
+}
+
+// Under a flood of input the RX interrupts and the decoding lengthen some
+// sensors' period estimate (kPeriodStep_us per "not ready" answer, never
+// shortened), their reads drift behind the conversions and about one
+// sample in 250 is stamped one period early: allowed here up to 1 %.
+constexpr double kUtimeBadUnderInput = 0.01;
+
+// 45 kB/s of random bytes (what a terminal echoing the board's ~40 kB/s
+// sends back) leave the four sensors at their rate: the firmware decodes a
+// bounded number of input bytes per loop pass (2). Before that bound: 12
+// frames/s.
+TEST(SimavrBoard, GarbageInputAt45kBPerSecondKeeps440FramesPerSecond) {
+  BoardRig rig(static_options());
+  uint32_t state = 12345;
+  const WindowStats w = run_with_input(rig, 45000, [&](size_t) {
+    state = state * 1664525u + 1013904223u;
+    return static_cast<uint8_t>(state >> 24);
+  });
+  print_window("45 kB/s of garbage on RX", w);
+  record(w);
+  EXPECT_TRUE(rig.errors().empty()) << "no ERROR frame: the sensors never failed";
+  EXPECT_GE(w.frames_per_s, 440.0);
+  for (int j = 0; j < 4; ++j) expect_valid(w, j, 400.0, kUtimeBadUnderInput);
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+// A flood of valid QUERY_INFO commands at 45 kB/s (more than the decoder
+// takes: the UART drops what does not fit, so most are lost): DATA keeps its
+// rate, the INFO answers are at most one per 5 ms (an INFO is 63 bytes: one
+// per query would need 350 kB/s of a 100 kB/s line), and a query after the
+// flood is answered at once.
+TEST(SimavrBoard, AQueryInfoFloodDoesNotCrowdOutDataAndTheBoardAnswersAfterIt) {
+  BoardRig rig(static_options());
+  uint8_t query[BALLCHAIN_WIRE_MAX_FRAME];
+  const size_t len = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO, nullptr, 0, query, sizeof query);
+  const WindowStats w = run_with_input(rig, 45000, [&](size_t i) { return query[i % len]; });
+  print_window("45 kB/s of QUERY_INFO on RX", w);
+  EXPECT_LE(rig.infos(w.t0_s, w.t1_s).size(), (w.t1_s - w.t0_s) / 0.005 + 2) << "at most one INFO per 5 ms";
+  EXPECT_GE(w.frames_per_s, 440.0);
+  for (int j = 0; j < 4; ++j) expect_valid(w, j, 400.0, kUtimeBadUnderInput);
+  ASSERT_TRUE(rig.run_until(3.0));
+  ASSERT_EQ(rig.board->uart_rx_pending(), 0u) << "the flood is over";
+  rig.board->set_uart_rx_gap(20e-6);
+  rig.send(BALLCHAIN_WIRE_TYPE_CMD_QUERY_INFO, nullptr, 0);
+  ASSERT_TRUE(rig.run_until(3.02));
+  EXPECT_EQ(rig.infos(3.0, 3.02).size(), 1u) << "the query after the flood is answered within 20 ms";
+  expect_clean_stream(rig);
+  expect_no_protocol_errors(rig);
+}
+
+// SET_SETTINGS with GAIN_SEL 8-15 in its nibble or RES's reserved bits 6-7
+// set is refused (ERROR BAD_SETTINGS, old settings kept), not aliased to
+// GAIN_SEL 0-7 (0x8C used to arrive as GAIN_SEL 0, five times coarser).
+TEST(SimavrBoard, SettingsOutsideTheirFieldsAreRefusedNotAliased) {
+  BoardRig rig(static_options());
+  ASSERT_TRUE(rig.run_until(0.3));
+  ballchain_wire_settings_t ok{};
+  ok.gain_sel = 7;
+  ok.hallconf = 0xC;
+  ok.osr = 0;
+  ok.dig_filt = 2;
+  uint8_t payload[BALLCHAIN_WIRE_SETTINGS_SIZE];
+  ballchain_wire_pack_settings(&ok, payload, sizeof payload);
+  uint8_t gain_8[BALLCHAIN_WIRE_SETTINGS_SIZE], res_bits[BALLCHAIN_WIRE_SETTINGS_SIZE];
+  std::copy(payload, payload + sizeof payload, gain_8);
+  std::copy(payload, payload + sizeof payload, res_bits);
+  gain_8[1] = 0x8C;    // GAIN_SEL 8, HALLCONF 0xC
+  res_bits[2] = 0x40;  // a reserved RES bit
+  for (const uint8_t* p : {gain_8, res_bits}) {
+    const double t = rig.board->now_s();
+    rig.send(BALLCHAIN_WIRE_TYPE_CMD_SET_SETTINGS, p, BALLCHAIN_WIRE_SETTINGS_SIZE);
+    ASSERT_TRUE(rig.run_until(t + 0.1));
+    int refused = 0;
+    for (const auto& e : rig.errors(t)) refused += e.second.code == BALLCHAIN_ERROR_BAD_SETTINGS ? 1 : 0;
+    EXPECT_EQ(refused, 1) << "payload byte 1 0x" << std::hex << int(p[1]) << ", byte 2 0x" << int(p[2]);
+  }
+  const WindowStats w = rig.run_window(0.6, 1.0);
+  for (const auto& x : rig.data(0.6, 1.0))
+    for (int j = 0; j < 4; ++j) EXPECT_EQ(x.d.sensors[j].gain_sel, 7) << "the old GAIN_SEL stays";
+  for (int j = 0; j < 4; ++j) expect_valid(w, j, 400.0);
+  expect_no_protocol_errors(rig);
 }
 
 }  // namespace

@@ -250,6 +250,37 @@ TEST(WireSettings, GoldenSetSettingsFrameUnpacksAndPacksBack) {
   EXPECT_EQ(ballchain_wire_unpack_settings(longer.data(), longer.size(), &s), 1);
 }
 
+// Every bit of a field is read: GAIN_SEL 8-15 (upper nibble) unpacks as
+// itself and is refused, RES's reserved bits 6-7 make the payload unpackable
+// (the board answers BAD_SETTINGS); before, 0x8C unpacked as GAIN_SEL 0.
+TEST(WireSettings, OutOfFieldBitsAreRefusedNotAliased) {
+  for (int g = 8; g < 16; ++g) {
+    const uint8_t p[BALLCHAIN_WIRE_SETTINGS_SIZE] = {0, static_cast<uint8_t>(g << 4 | 0x0C), 0, 0, 2, 0};
+    ballchain_wire_settings_t s{};
+    ASSERT_EQ(ballchain_wire_unpack_settings(p, sizeof p, &s), 1);
+    EXPECT_EQ(s.gain_sel, g);
+    EXPECT_EQ(ballchain_wire_settings_allowed(&s), 0) << "GAIN_SEL " << g;
+  }
+  for (uint8_t reserved : {uint8_t{0x40}, uint8_t{0x80}, uint8_t{0xC0}}) {
+    const uint8_t p[BALLCHAIN_WIRE_SETTINGS_SIZE] = {0, 0x7C, reserved, 0, 2, 0};
+    ballchain_wire_settings_t s{};
+    EXPECT_EQ(ballchain_wire_unpack_settings(p, sizeof p, &s), 0) << "RES byte 0x" << std::hex << int(reserved);
+  }
+  // A DATA sample's GAIN_SEL nibble likewise: 8-15 cannot be converted.
+  ballchain_wire_data_t d{};
+  d.num_sensors = 1;
+  d.sensors[0].gain_sel = 7;
+  d.sensors[0].hallconf = 0xC;
+  uint8_t payload[BALLCHAIN_WIRE_DATA_SIZE(1)];
+  ASSERT_EQ(ballchain_wire_pack_data(&d, payload, sizeof payload), sizeof payload);
+  payload[9 + 3] = 0x8C;
+  ballchain_wire_data_t out{};
+  ASSERT_EQ(ballchain_wire_unpack_data(payload, sizeof payload, &out), 1);
+  EXPECT_EQ(out.sensors[0].gain_sel, 8);
+  double b = 0;
+  EXPECT_EQ(ballchain_wire_counts_to_tesla(100, 0, out.sensors[0].gain_sel, 0, 0xC, &b), 0);
+}
+
 TEST(WireSettings, PackUnpackRoundTripsEveryValidSetting) {
   for (uint8_t address : {uint8_t{0}, uint8_t{0x0C}, uint8_t{0x7F}}) {
     for (uint8_t g = 0; g < 8; ++g) {

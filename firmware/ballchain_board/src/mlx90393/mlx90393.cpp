@@ -37,8 +37,7 @@ uint32_t conversion_time_us(const Settings& s, uint8_t zyxt) {
   if (zyxt & kAxisX) ++axes;
   if (zyxt & kAxisY) ++axes;
   if (zyxt & kAxisZ) ++axes;
-  const uint32_t per_axis = 67u + 64u * (1u << s.osr) * (2u + (1u << s.dig_filt));
-  return axes * per_axis;
+  return axes * axis_conversion_time_us(s.osr, s.dig_filt);
 }
 
 uint32_t measurement_time_us(const Settings& s, uint8_t zyxt) {

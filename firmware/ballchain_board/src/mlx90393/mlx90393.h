@@ -82,6 +82,15 @@ struct Settings {
 
 /// False for out-of-range fields and the illegal (OSR, DIG_FILT) pairs.
 bool settings_valid(const Settings& s);
+/// T_CONVM, the conversion of one axis, microseconds: 67 + 64 * 2^OSR *
+/// (2 + 2^DIG_FILT). In 32 bits on every target: the AVR's int has 16, and
+/// the slowest setting (OSR 3, DIG_FILT 7) needs 17.
+constexpr uint32_t axis_conversion_time_us(uint8_t osr, uint8_t dig_filt) {
+  return UINT32_C(67) + (UINT32_C(64) << osr) * (UINT32_C(2) + (UINT32_C(1) << dig_filt));
+}
+// Checked by the compiler of each target (avr-g++ included).
+static_assert(axis_conversion_time_us(3, 7) == 66627UL, "T_CONVM at OSR 3, DIG_FILT 7 overflows");
+
 /// Conversion time for the axes in `zyxt` (x, y, z only; T is not timed
 /// here), microseconds: n_axes * (67 + 64 * 2^OSR * (2 + 2^DIG_FILT)).
 uint32_t conversion_time_us(const Settings& s, uint8_t zyxt);

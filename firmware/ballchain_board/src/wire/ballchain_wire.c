@@ -353,7 +353,7 @@ int ballchain_wire_unpack_data(const uint8_t* payload, size_t len, ballchain_wir
     s->address = p[0];
     s->status = p[1];
     s->mlx_status = p[2];
-    s->gain_sel = (uint8_t)((p[3] >> 4) & 7u);
+    s->gain_sel = (uint8_t)(p[3] >> 4); /* the whole nibble: 8-15 is not a setting, never 0-7 */
     s->hallconf = (uint8_t)(p[3] & 15u);
     s->res_x = (uint8_t)(p[4] & 3u);
     s->res_y = (uint8_t)((p[4] >> 2) & 3u);
@@ -466,8 +466,11 @@ size_t ballchain_wire_pack_settings(const ballchain_wire_settings_t* d, uint8_t*
 
 int ballchain_wire_unpack_settings(const uint8_t* payload, size_t len, ballchain_wire_settings_t* d) {
   if (len < BALLCHAIN_WIRE_SETTINGS_SIZE) return 0;
+  if ((payload[2] & 0xC0u) != 0) return 0; /* RES bits 6-7 are reserved: not aliased away */
   d->address = payload[0];
-  d->gain_sel = (uint8_t)((payload[1] >> 4) & 7u);
+  /* The whole nibble: GAIN_SEL 8-15 stays out of range, so that
+   * ballchain_wire_settings_allowed() refuses it instead of it becoming 0-7. */
+  d->gain_sel = (uint8_t)(payload[1] >> 4);
   d->hallconf = (uint8_t)(payload[1] & 15u);
   d->res_x = (uint8_t)(payload[2] & 3u);
   d->res_y = (uint8_t)((payload[2] >> 2) & 3u);
@@ -485,6 +488,11 @@ int ballchain_wire_settings_allowed(const ballchain_wire_settings_t* s) {
   /* Datasheet: not allowed at HALLCONF 0xC. */
   if ((s->osr == 0 && s->dig_filt < 2) || (s->osr == 1 && s->dig_filt == 0)) return 0;
   return 1;
+}
+
+uint32_t ballchain_wire_measurement_time_us(uint8_t osr, uint8_t dig_filt) {
+  if (osr > 3 || dig_filt > 7) return 0;
+  return 220u + 360u + 3u * (67u + ((uint32_t)64u << osr) * (2u + ((uint32_t)1u << dig_filt))) + 100u;
 }
 
 int ballchain_wire_raw_saturated(uint16_t raw, uint8_t res) {

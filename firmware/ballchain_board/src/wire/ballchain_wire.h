@@ -61,7 +61,8 @@ enum {
   BALLCHAIN_SENSOR_BUS_ERROR = 2,   /**< I2C timeout or data NACK */
   BALLCHAIN_SENSOR_DEVICE_ERROR = 3,/**< the sensor's status byte had ERROR set */
   BALLCHAIN_SENSOR_CONFIG_ERROR = 4,/**< register read-back differs from what was written */
-  /* 5 is the host's "unsupported settings" (raw_field_t); never sent by a board. */
+  /* 5 and 8 are the host's (raw_field_t: "unsupported settings", "sample time
+   * outside its frame's window"); never sent by a board. */
   BALLCHAIN_SENSOR_SATURATED = 6,   /**< an axis at the limit of its counts: the field is beyond the range */
   BALLCHAIN_SENSOR_NO_SAMPLE = 7    /**< working, but no conversion finished in time for this frame */
 };
@@ -262,6 +263,9 @@ typedef struct {
 #define BALLCHAIN_WIRE_SETTINGS_SIZE 6u
 
 size_t ballchain_wire_pack_settings(const ballchain_wire_settings_t* d, uint8_t* payload, size_t capacity);
+/** 0 when the payload is short or sets RES's reserved bits 6-7 (the board
+ *  answers ERROR BAD_SETTINGS); GAIN_SEL is the whole upper nibble, so 8-15
+ *  reach ballchain_wire_settings_allowed() as they are and are refused. */
 int ballchain_wire_unpack_settings(const uint8_t* payload, size_t len, ballchain_wire_settings_t* d);
 /**
  * 1 when the MLX90393 accepts these settings and the host can convert their
@@ -269,6 +273,14 @@ int ballchain_wire_unpack_settings(const uint8_t* payload, size_t len, ballchain
  * pairs the datasheet forbids at HALLCONF 0xC: (0,0), (0,1), (1,0).
  */
 int ballchain_wire_settings_allowed(const ballchain_wire_settings_t* s);
+/**
+ * The MLX90393's x, y, z measurement sequence at (OSR, DIG_FILT), the burst
+ * period: T_STBY + T_ACTIVE + 3 (67 + 64 2^OSR (2 + 2^DIG_FILT)) + T_CONV_END
+ * = 220 + 360 + 3 T_CONVM + 100 us (2033 at OSR 0 / DIG_FILT 2, 200561 at
+ * OSR 3 / DIG_FILT 7), in 32 bits on every target; 0 for OSR > 3 or
+ * DIG_FILT > 7.
+ */
+uint32_t ballchain_wire_measurement_time_us(uint8_t osr, uint8_t dig_filt);
 /**
  * 1 when a raw word sits at the limit of its RES's range (RES 0/1: 0x7FFF or
  * 0x8000; RES 2: 0x0000 or 0xFFFF; RES 3: 0x0000 or 0x7FFF): the field is
