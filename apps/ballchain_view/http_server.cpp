@@ -21,9 +21,19 @@ namespace ballchain::view {
 namespace {
 
 constexpr std::size_t kMaxRequestBytes = 8192;
-// A connection holds one of kMaxConnections from accept on: one that sends
-// no request within this is closed (a browser sends its request at once).
-constexpr int kRequestTimeoutMs = 1000;
+// A connection holds one of kMaxConnections from accept on, so one that has
+// not sent its request head in time is closed (a browser sends it at once).
+// The time shrinks as the slots fill: 1 s while at most half are busy, then
+// linearly down to 100 ms when all are. Half-open connections (slowloris)
+// then give up their slots every 100 ms, and a real request, queued in the
+// kernel behind them, is accepted within a fraction of a second (its head,
+// sent right after connecting, is already there).
+constexpr std::chrono::milliseconds kHeadTimeoutRelaxed{1000};
+constexpr std::chrono::milliseconds kHeadTimeoutFull{100};
+constexpr int kRelaxedConnections = HttpServer::kMaxConnections / 2;
+// How often a connection waiting for its head looks at the load again: it
+// may have risen since the accept.
+constexpr std::chrono::milliseconds kHeadRecheck{50};
 // The event stream's kernel send buffer (the kernel doubles it): a few
 // snapshots. Beyond it a slow browser's send blocks, and the mailbox keeps
 // only the newest snapshot: it skips rather than falls behind (the
@@ -46,17 +56,28 @@ bool send_all(int fd, const char* data, std::size_t size) {
 }
 bool send_all(int fd, const std::string& text) { return send_all(fd, text.data(), text.size()); }
 
-// The request line and headers, up to the blank line; empty on timeout,
-// close or an oversized request.
-std::string read_request_head(int fd) {
+// The time a connection has for its request head while `busy` connections are open.
+std::chrono::milliseconds head_timeout(int busy) {
+  constexpr int kPressed = HttpServer::kMaxConnections - kRelaxedConnections;
+  const int over = std::clamp(busy - kRelaxedConnections, 0, kPressed);
+  return kHeadTimeoutRelaxed - (kHeadTimeoutRelaxed - kHeadTimeoutFull) * over / kPressed;
+}
+
+// The request line and headers, up to the blank line; empty on timeout
+// (head_timeout of the connections open now), close or an oversized request.
+std::string read_request_head(int fd, const std::atomic<int>& connections) {
+  using std::chrono::milliseconds;
+  const auto accepted = std::chrono::steady_clock::now();
   std::string head;
   char buffer[2048];
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(kRequestTimeoutMs);
   while (head.find("\r\n\r\n") == std::string::npos) {
-    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    const auto left = std::chrono::ceil<milliseconds>(accepted + head_timeout(connections.load()) -
+                                                      std::chrono::steady_clock::now());
     if (left.count() <= 0 || head.size() > kMaxRequestBytes) return {};
     pollfd p{fd, POLLIN, 0};
-    if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) return {};
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min(left, kHeadRecheck).count()));
+    if (ready < 0 && errno != EINTR) return {};
+    if (ready <= 0) continue;  // the timeout is looked at again
     const ssize_t n = ::recv(fd, buffer, sizeof buffer, 0);
     if (n <= 0) return {};
     head.append(buffer, static_cast<std::size_t>(n));
@@ -64,8 +85,9 @@ std::string read_request_head(int fd) {
   return head;
 }
 
-std::string status_response(const char* status) {
-  const std::string body = std::string(status) + "\n";
+// A plain-text answer whose body is the status and, when given, why.
+std::string status_response(const char* status, const std::string& reason = {}) {
+  const std::string body = std::string(status) + (reason.empty() ? "" : ": " + reason) + "\n";
   return std::string("HTTP/1.1 ") + status + "\r\nContent-Type: text/plain\r\nContent-Length: " +
          std::to_string(body.size()) + "\r\nConnection: close\r\n\r\n" + body;
 }
@@ -79,7 +101,13 @@ bool peer_closed(int fd) {
   return ::recv(fd, &byte, 1, MSG_DONTWAIT) == 0;
 }
 
-// The value of a request header (case-insensitive name), or empty.
+std::string lower_case(std::string text) {
+  std::transform(text.begin(), text.end(), text.begin(), [](unsigned char c) { return std::tolower(c); });
+  return text;
+}
+
+// The value of a request header (case-insensitive name; the first if
+// repeated) without surrounding blanks, or empty.
 std::string header_value(const std::string& head, const std::string& name) {
   std::size_t at = head.find("\r\n");
   while (at != std::string::npos && at + 2 < head.size()) {
@@ -89,8 +117,8 @@ std::string header_value(const std::string& head, const std::string& name) {
     if (colon == name.size() && std::equal(name.begin(), name.end(), line.begin(), [](char a, char b) {
           return std::tolower(static_cast<unsigned char>(a)) == std::tolower(static_cast<unsigned char>(b));
         })) {
-      const std::size_t value = line.find_first_not_of(' ', colon + 1);
-      return value == std::string::npos ? std::string() : line.substr(value);
+      const std::size_t first = line.find_first_not_of(" \t", colon + 1);
+      return first == std::string::npos ? std::string() : line.substr(first, line.find_last_not_of(" \t") + 1 - first);
     }
     at = end;
   }
@@ -105,8 +133,15 @@ WebFile web_file(std::string content_type, std::string body) {
   return WebFile{std::move(content_type), std::move(body), etag};
 }
 
-HttpServer::HttpServer(int listen_fd, WebFiles files, LatestEvent& events)
+HttpServer::HttpServer(int listen_fd, WebFiles files, LatestEvent& events, std::vector<std::string> allowed_hosts)
     : listen_fd_(listen_fd), files_(std::move(files)), events_(events) {
+  std::string names;
+  for (const std::string& host : allowed_hosts) {
+    allowed_hosts_.push_back(lower_case(host));
+    names += (names.empty() ? "" : ", ") + allowed_hosts_.back();
+  }
+  forbidden_response_ = status_response("403 Forbidden", "the Host header must be one of " + names +
+                                                             " (this machine's names for the view)");
   if (::pipe2(wake_pipe_, O_CLOEXEC) != 0) throw std::runtime_error(std::string("pipe: ") + std::strerror(errno));
 }
 
@@ -120,17 +155,25 @@ HttpServer::~HttpServer() {
 void HttpServer::start() { acceptor_ = std::thread([this] { accept_loop(); }); }
 
 void HttpServer::stop() {
-  if (stopping_.exchange(true)) return;
+  {
+    std::lock_guard<std::mutex> lock(connections_mutex_);  // wait_for_free_slot() cannot miss it
+    if (stopping_.exchange(true)) return;
+  }
+  connection_ended_.notify_all();
   const char byte = 0;
   (void)!::write(wake_pipe_[1], &byte, 1);
   events_.stop();
   if (acceptor_.joinable()) acceptor_.join();
   std::unique_lock<std::mutex> lock(connections_mutex_);
-  connections_done_.wait(lock, [&] { return connections_ == 0; });
+  connection_ended_.wait(lock, [&] { return connections_.load() == 0; });
 }
 
+// Accepts only while a slot is free: beyond, connections wait in the
+// kernel's accept queue (listen_socket.cpp), in order, instead of being
+// refused (a slowloris client reconnecting at once would take every slot
+// that frees before a page request could).
 void HttpServer::accept_loop() {
-  while (!stopping_.load()) {
+  while (wait_for_free_slot()) {
     pollfd p[2] = {{listen_fd_, POLLIN, 0}, {wake_pipe_[0], POLLIN, 0}};
     if (::poll(p, 2, -1) < 0) {
       if (errno == EINTR) continue;
@@ -150,18 +193,16 @@ void HttpServer::accept_loop() {
     ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &send_timeout, sizeof send_timeout);
     {
       std::lock_guard<std::mutex> lock(connections_mutex_);
-      if (connections_ >= kMaxConnections) {
-        send_all(fd, status_response("503 Service Unavailable"));
-        ::close(fd);
-        continue;
-      }
       ++connections_;
     }
     // Detached: stop() waits for the count, each thread ends within its timeouts.
     auto finished = [this, fd] {
       ::close(fd);
-      std::lock_guard<std::mutex> lock(connections_mutex_);
-      if (--connections_ == 0) connections_done_.notify_all();
+      {
+        std::lock_guard<std::mutex> lock(connections_mutex_);
+        --connections_;
+      }
+      connection_ended_.notify_all();  // the acceptor waiting for a slot, stop() for the last one
     };
     try {
       std::thread([this, fd, finished] {
@@ -174,13 +215,24 @@ void HttpServer::accept_loop() {
   }
 }
 
+bool HttpServer::wait_for_free_slot() {
+  std::unique_lock<std::mutex> lock(connections_mutex_);
+  connection_ended_.wait(lock, [&] { return stopping_.load() || connections_.load() < kMaxConnections; });
+  return !stopping_.load();
+}
+
 void HttpServer::serve(int fd) {
-  const std::string head = read_request_head(fd);
+  const std::string head = read_request_head(fd, connections_);
   const std::size_t line_end = head.find("\r\n");
   const std::size_t sp1 = head.find(' ');
   const std::size_t sp2 = sp1 == std::string::npos ? sp1 : head.find(' ', sp1 + 1);
   if (head.empty() || sp2 == std::string::npos || sp2 > line_end) {
     if (!head.empty()) send_all(fd, status_response("400 Bad Request"));
+    return;
+  }
+  if (!host_allowed(head)) {
+    ++foreign_hosts_refused_;
+    send_all(fd, forbidden_response_);
     return;
   }
   const std::string method = head.substr(0, sp1);
@@ -191,7 +243,15 @@ void HttpServer::serve(int fd) {
     return;
   }
   if (path == "/events" && method == "GET") {
-    stream_events(fd);
+    if (take_stream_slot()) {
+      stream_events(fd);
+      --stream_clients_;
+    } else {
+      send_all(fd, status_response("503 Service Unavailable",
+                                   "at most " + std::to_string(kMaxStreams) + " event streams (the other " +
+                                       std::to_string(kMaxConnections - kMaxStreams) +
+                                       " connections are kept for the page's files)"));
+    }
     return;
   }
   if (path == "/") path = "/index.html";
@@ -213,6 +273,20 @@ void HttpServer::serve(int fd) {
   if (send_all(fd, header) && method == "GET") send_all(fd, file.body);
 }
 
+// DNS rebinding: a page of another site whose name has been re-pointed at
+// 127.0.0.1 reaches this socket, but its browser sends that name as Host.
+bool HttpServer::host_allowed(const std::string& head) const {
+  const std::string host = lower_case(header_value(head, "Host"));
+  return std::find(allowed_hosts_.begin(), allowed_hosts_.end(), host) != allowed_hosts_.end();
+}
+
+bool HttpServer::take_stream_slot() {
+  std::lock_guard<std::mutex> lock(connections_mutex_);
+  if (stream_clients_.load() >= kMaxStreams) return false;
+  ++stream_clients_;
+  return true;
+}
+
 void HttpServer::stream_events(int fd) {
   ::setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &kStreamSendBufferBytes, sizeof kStreamSendBufferBytes);
   // retry: the browser reconnects 1 s after a dropped stream.
@@ -220,7 +294,6 @@ void HttpServer::stream_events(int fd) {
                     "Connection: close\r\n\r\nretry: 1000\n\n")) {
     return;
   }
-  ++stream_clients_;
   ++streams_opened_;
   std::uint64_t version = 0;
   auto last_sent = std::chrono::steady_clock::now();
@@ -236,7 +309,6 @@ void HttpServer::stream_events(int fd) {
     }
     if (!ok) break;
   }
-  --stream_clients_;
 }
 
 }  // namespace ballchain::view

@@ -7,6 +7,7 @@
 
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace ballchain::view {
 
@@ -18,9 +19,20 @@ class ListenError : public std::runtime_error {
 
 /// Binds and listens on 127.0.0.1:port (0: any free port); the fd is close-on-exec.
 int listen_on_loopback(int port);
-/// Checks that `fd` is an open, listening TCP socket and makes it close-on-exec.
+/// Checks that `fd` is an open, listening TCP socket, makes it close-on-exec
+/// and gives it this program's accept queue.
 int adopt_listening_socket(int fd);
-/// The port a listening socket is bound to.
-int bound_port(int fd);
+
+/// Where a listening socket is, as a browser on this machine names it.
+struct BoundAddress {
+  std::string host;  ///< "127.0.0.1", "[::1]": the bound address; a wildcard one's loopback address
+  int port = 0;
+};
+/// getsockname() of an IPv4 or IPv6 socket; a ListenError for any other.
+BoundAddress bound_address(int fd);
+/// The Host header values that name this socket (lower case): 127.0.0.1,
+/// localhost, [::1] and the bound address, each with ":PORT" (also without
+/// it on port 80, where a browser leaves it out).
+std::vector<std::string> host_names(const BoundAddress& address);
 
 }  // namespace ballchain::view

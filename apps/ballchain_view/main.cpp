@@ -77,6 +77,7 @@ int run(int argc, char** argv) {
   std::optional<ballchain::view::LiveInput> live;
   std::optional<ballchain::view::LogReplay> replay;
   int listen_fd = -1;
+  ballchain::view::BoundAddress address;
   ballchain::view::WebFiles files;
   try {
     // The inputs first: a bad log or LCM fails before a port is taken.
@@ -88,6 +89,7 @@ int run(int argc, char** argv) {
     files = ballchain::view::load_web_files(ballchain::view::find_web_dir());
     listen_fd = o.listen_fd >= 0 ? ballchain::view::adopt_listening_socket(o.listen_fd)
                                  : ballchain::view::listen_on_loopback(o.port);
+    address = ballchain::view::bound_address(listen_fd);  // the port --port 0 or the handed-in socket has
   } catch (const std::runtime_error& e) {  // InputError, ListenError, the page's files
     std::fprintf(stderr, "%s: %s\n", kProgram, e.what());
     return kExitRuntime;
@@ -97,9 +99,9 @@ int run(int argc, char** argv) {
   files["/scene.json"] = ballchain::view::web_file("application/json", ballchain::view::json_text(snapshots.scene()));
 
   ballchain::view::LatestEvent events;
-  ballchain::view::HttpServer server(listen_fd, std::move(files), events);
+  ballchain::view::HttpServer server(listen_fd, std::move(files), events, ballchain::view::host_names(address));
   server.start();
-  std::printf("view: http://127.0.0.1:%d/\n", ballchain::view::bound_port(listen_fd));
+  std::printf("view: http://%s:%d/\n", address.host.c_str(), address.port);
   std::fflush(stdout);
   ballchain::lcm::on_stop_signals(on_signal);
 
@@ -135,8 +137,8 @@ int run(int argc, char** argv) {
     std::fprintf(stderr, "%s: %llu messages did not decode as ballchain's types (recorded before protocol 2?)\n",
                  kProgram, static_cast<unsigned long long>(state.undecodable()));
   }
-  std::fprintf(stderr, "%s: stopped: %ld snapshots pushed, %ld page streams opened\n", kProgram, pushed,
-               server.streams_opened());
+  std::fprintf(stderr, "%s: stopped: %ld snapshots pushed, %ld page streams opened, %ld requests refused (Host)\n",
+               kProgram, pushed, server.streams_opened(), server.foreign_hosts_refused());
   return ballchain::app::kExitOk;
 }
 

@@ -1,10 +1,30 @@
 # SPDX-License-Identifier: BSD-3-Clause
+if(NOT TARGET ballchain_view)
+  return()
+endif()
+# The HTTP server against hostile clients (label "view", view_http_guard.py):
+# page requests beside reconnecting half-open connections and event streams,
+# and the Host check (DNS rebinding), on the real ballchain_view with LCM
+# over memq:// (no network namespace needed). The slots test makes a few
+# hundred connections a second and measures how many page requests are
+# served: alone.
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  foreach(part slots host)
+    add_test(NAME view_http_${part}
+      COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/view_http_guard.py ${part}
+              $<TARGET_FILE:ballchain_view> ${PROJECT_SOURCE_DIR}/calib/paper_config_I.yaml)
+    set_tests_properties(view_http_${part} PROPERTIES LABELS "view" TIMEOUT 60)
+  endforeach()
+  set_tests_properties(view_http_slots PROPERTIES RUN_SERIAL TRUE)
+endif()
+
 # The browser view in a real browser (label "view"): sim + server + view on
 # real LCM in a private network namespace (test/server/netns_run.sh),
 # Debian's headless Chromium driven by playwright-core (from the view's
 # package-lock.json; no browser is downloaded). The screenshot lands in this
 # build folder; docs/view.md says how to regenerate docs/figures/view.png.
-if(NOT TARGET ballchain_view OR NOT TARGET ballchain_server OR NOT TARGET ballchain_sim)
+if(NOT TARGET ballchain_server OR NOT TARGET ballchain_sim)
   return()
 endif()
 find_program(BALLCHAIN_NODE node)

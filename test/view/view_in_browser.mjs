@@ -93,7 +93,7 @@ function statusSampler(page) {
 // A client that asks for the stream and never reads it: its socket fills and
 // the view must drop it on its own (send timeout) without anyone else noticing.
 function stalledClient(port) {
-  const socket = net.connect(port, '127.0.0.1', () => socket.write('GET /events HTTP/1.1\r\nHost: x\r\n\r\n'));
+  const socket = net.connect(port, '127.0.0.1', () => socket.write(`GET /events HTTP/1.1\r\nHost: 127.0.0.1:${port}\r\n\r\n`));
   socket.pause();
   socket.on('error', () => {});
   return socket;
