@@ -26,12 +26,12 @@ void add_sensitivity_command(CLI::App& app, Runner& run) {
       "The paper's Monte Carlo: noise of sigma = pct/3 % of the field, (phi, psi) = (j 90, k 30) deg, j = 0..2, "
       "k = -6..6; max and mean tip error in % of the chain length");
   add_common_options(*sub, options->common);
-  sub->add_option("--noise-pct", options->noise_pct, "Noise levels, comma separated (\"5\" = 3 sigma of 5 %)")
+  // Ranges: the library's rule (sensitivity_options_error), the one the Python package applies too.
+  sub->add_option("--noise-pct", options->noise_pct,
+                  "Noise levels in [0, 1000], comma separated (\"5\" = 3 sigma of 5 %)")
       ->delimiter(',')
-      ->check(finite_range(0.0, 1000.0))
       ->capture_default_str();
-  sub->add_option("--samples", options->samples, "Noisy samples per configuration and level")
-      ->check(CLI::PositiveNumber)
+  sub->add_option("--samples", options->samples, "Noisy samples per configuration and level, >= 1")
       ->capture_default_str();
   sub->add_option("--seed", options->seed, "Random seed (results are reproducible)")->capture_default_str();
   sub->add_option("--noise-reference", options->reference,
@@ -45,6 +45,7 @@ void add_sensitivity_command(CLI::App& app, Runner& run) {
     s.samples = options->samples;
     s.seed = options->seed;
     s.reference = options->reference == "channel" ? NoiseReference::kChannel : NoiseReference::kFieldNorm;
+    if (const std::string error = sensitivity_options_error(s); !error.empty()) throw InputError(error);  // exit 2
     if (!options->quiet) {
       s.progress = [](int done, int total) {
         std::cerr << "\rsensitivity: " << done << "/" << total << " configurations" << (done == total ? "\n" : "")

@@ -22,8 +22,11 @@ no ballchain package:
 Header stamps are the messages' own utime (the measurement time); the bag's
 receive times are the log's. Shapes of status unknown covariance (-1 on the
 diagonal) keep it: a consumer must not draw them. Needs `pip install
-ballchain[ros]` (the rosbags and lcm packages). Exit status 0, 1 when the
-log cannot be read or holds no ballchain channel, 2 on bad arguments.
+ballchain[ros]` (the rosbags and lcm packages). An event that cannot go
+into the bag (it does not decode, its time does not fit a bag's, or the log
+ends in the middle of it) is skipped and counted in the summary. Exit status
+0, 1 when the log cannot be read or holds no ballchain channel, 2 on bad
+arguments.
 """
 import argparse
 import math
@@ -116,8 +119,57 @@ class _Messages:
                                           hardware_id=status.device, values=values)])
 
 
+# The summary's counts of skipped events, beside the topics' message counts.
+UNDECODABLE = "(undecodable events)"
+TIME_OUT_OF_RANGE = "(events with times out of a bag's range)"
+TRUNCATED = "(truncated last event)"
+
+# A bag's receive times are nanoseconds in SQLite's signed 64-bit INTEGER;
+# before 1970 (negative) means nothing to a bag.
+MAX_BAG_TIME_US = (2**63 - 1) // 1000
+
+
+def _fits_a_bag(timestamp_us):
+    return 0 <= timestamp_us <= MAX_BAG_TIME_US
+
+
+def _count(counts, key):
+    counts[key] = counts.get(key, 0) + 1
+
+
+def _converters(msgs, prefix):
+    """{LCM channel: data -> [(topic, ROS 2 message)]}, for the channels the bag takes."""
+    def raw(data):
+        return [("/ballchain/%s/field" % name, field) for name, field in msgs.fields(raw_field_t.decode(data))]
+
+    def shape_to(base):
+        def poses(data):
+            shape = shape_t.decode(data)
+            return [(base + "/balls", msgs.balls(shape)), (base + "/tip", msgs.tip(shape))]
+        return poses
+
+    def status(data):
+        return [("/diagnostics", msgs.diagnostics(status_t.decode(data)))]
+
+    # The server's convention (--channel-prefix): the prefix includes its underscore.
+    return {prefix + "RAW": raw, prefix + "STATUS": status, prefix + "SHAPE": shape_to("/ballchain"),
+            prefix + "SHAPE_FRAME": shape_to("/ballchain/frame"), prefix + "TRUTH": shape_to("/ballchain/truth")}
+
+
+def _events(log, counts):
+    """The log's events; bytes left after the last whole one are a last event cut short (counted).
+
+    LCM's reader stops at such an event as at the end of the log, without a word."""
+    end_of_last_event = 0
+    for event in log:
+        end_of_last_event = log.tell()
+        yield event
+    if end_of_last_event < log.size():
+        _count(counts, TRUNCATED)
+
+
 def convert(log_path, out_dir, prefix="BALLCHAIN_", setup=None):
-    """Writes the bag; returns {topic: message count}. ValueError for an unreadable log."""
+    """Writes the bag; returns {topic or skipped kind: count}. ValueError for an unreadable log."""
     import lcm
     from rosbags.rosbag2 import Writer
 
@@ -128,10 +180,7 @@ def convert(log_path, out_dir, prefix="BALLCHAIN_", setup=None):
     names = [s["name"] for s in setup.sensors] if setup is not None else []
     noise = [s["noise_T"] for s in setup.sensors] if setup is not None else []
     ts = _typestore()
-    msgs = _Messages(ts, names, noise)
-    # The server's convention (--channel-prefix): the prefix includes its underscore.
-    shape_topics = {prefix + "SHAPE": "/ballchain", prefix + "SHAPE_FRAME": "/ballchain/frame",
-                    prefix + "TRUTH": "/ballchain/truth"}
+    converters = _converters(_Messages(ts, names, noise), prefix)
     counts, connections = {}, {}
     writer = Writer(out_dir, version=8)
     writer.open()
@@ -139,23 +188,21 @@ def convert(log_path, out_dir, prefix="BALLCHAIN_", setup=None):
         def write(topic, msg, timestamp_us):
             if topic not in connections:
                 connections[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=ts)
-            writer.write(connections[topic], int(timestamp_us) * 1000, ts.serialize_cdr(msg, msg.__msgtype__))
-            counts[topic] = counts.get(topic, 0) + 1
+            writer.write(connections[topic], timestamp_us * 1000, ts.serialize_cdr(msg, msg.__msgtype__))
+            _count(counts, topic)
 
-        for event in log:
+        for event in _events(log, counts):
+            to_messages = converters.get(event.channel)
+            if to_messages is None:
+                continue  # not a channel the bag takes
+            if not _fits_a_bag(event.timestamp):
+                _count(counts, TIME_OUT_OF_RANGE)
+                continue
             try:
-                if event.channel == prefix + "RAW":
-                    for name, field in msgs.fields(raw_field_t.decode(event.data)):
-                        write("/ballchain/%s/field" % name, field, event.timestamp)
-                elif event.channel in shape_topics:
-                    shape = shape_t.decode(event.data)
-                    base = shape_topics[event.channel]
-                    write(base + "/balls", msgs.balls(shape), event.timestamp)
-                    write(base + "/tip", msgs.tip(shape), event.timestamp)
-                elif event.channel == prefix + "STATUS":
-                    write("/diagnostics", msgs.diagnostics(status_t.decode(event.data)), event.timestamp)
+                for topic, msg in to_messages(event.data):
+                    write(topic, msg, event.timestamp)
             except (ValueError, struct.error):  # not our type, or truncated
-                counts["(undecodable events)"] = counts.get("(undecodable events)", 0) + 1
+                _count(counts, UNDECODABLE)
     except (IOError, OSError) as e:
         raise ValueError("%s: not a readable LCM log (%s)" % (log_path, e))
     finally:

@@ -35,27 +35,21 @@ nb::dict observability(const Setup& setup, double phi_step_deg, double psi_step_
   return d;
 }
 
-std::vector<double> finite_list(const std::vector<double>& values, const char* name) {
-  for (double v : values) {
-    if (!std::isfinite(v)) raise_value_error(name, "entries must be finite");
-  }
-  return values;
-}
-
 nb::dict sensitivity(const Setup& setup, const std::vector<double>& noise_pct, int samples, std::uint64_t seed,
                      const std::vector<double>& phi_deg, const std::vector<double>& psi_deg,
                      const std::string& reference) {
   SensitivityOptions o;
-  o.noise_pct = finite_list(noise_pct, "noise_pct");
-  o.phi_deg = finite_list(phi_deg, "phi_deg");
-  o.psi_deg = finite_list(psi_deg, "psi_deg");
-  if (samples < 1) raise_value_error("samples", "must be >= 1");
+  o.noise_pct = noise_pct;
+  o.phi_deg = phi_deg;
+  o.psi_deg = psi_deg;
   o.samples = samples;
   o.seed = seed;
   if (reference != "field_norm" && reference != "channel") {
     raise_value_error("reference", "'field_norm' or 'channel', got '" + reference + "'");
   }
   o.reference = reference == "channel" ? NoiseReference::kChannel : NoiseReference::kFieldNorm;
+  // The rule ballchain_analyze applies, and its line.
+  if (const std::string error = sensitivity_options_error(o); !error.empty()) throw nb::value_error(error.c_str());
   std::vector<SensitivityRow> rows;
   {
     nb::gil_scoped_release release;

@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: BSD-3-Clause
 """The analyses and calibration from Python, against the paper and the truth."""
+import subprocess
+
 import numpy as np
 import pytest
 
@@ -28,6 +30,38 @@ def test_sensitivity_small_run(setup_I):
     rows = bc.sensitivity(setup_I, noise_pct=[0.0, 5.0], samples=5, phi_deg=[0.0], psi_deg=[90.0])
     assert list(rows["noise_pct"]) == [0.0, 5.0]
     assert rows["max_tip_error_pct"][0] < 1e-3 < rows["max_tip_error_pct"][1] < 10.0
+
+
+# The rules of ballchain_analyze sensitivity, one line each, naming the value.
+REFUSED_SENSITIVITY = [
+    ({"noise_pct": [-5]}, "noise_pct: must be in [0, 1000], got -5"),
+    ({"noise_pct": [5, np.nan]}, "noise_pct: must be in [0, 1000], got nan"),
+    ({"noise_pct": [1001]}, "noise_pct: must be in [0, 1000], got 1001"),
+    ({"samples": 0}, "samples: must be >= 1, got 0"),
+    ({"phi_deg": [np.inf]}, "phi_deg: must be finite, got inf"),
+    ({"psi_deg": [np.nan]}, "psi_deg: must be finite, got nan"),
+]
+
+
+@pytest.mark.parametrize("kwargs, line", REFUSED_SENSITIVITY, ids=[line for _, line in REFUSED_SENSITIVITY])
+def test_sensitivity_refuses_what_the_cli_refuses(setup_I, kwargs, line):
+    args = dict(samples=1, phi_deg=[0.0], psi_deg=[90.0])
+    args.update(kwargs)
+    with pytest.raises(ValueError) as refused:
+        bc.sensitivity(setup_I, **args)
+    assert str(refused.value) == line
+
+
+REFUSED_BY_THE_CLI = [(["--noise-pct", "-5"], "noise_pct: must be in [0, 1000], got -5"),
+                      (["--noise-pct", "5,nan"], "noise_pct: must be in [0, 1000], got nan"),
+                      (["--samples", "0"], "samples: must be >= 1, got 0")]
+
+
+@pytest.mark.parametrize("cli_args, line", REFUSED_BY_THE_CLI, ids=[" ".join(a) for a, _ in REFUSED_BY_THE_CLI])
+def test_the_cli_refuses_sensitivity_with_the_same_line(analyze_cli, cli_args, line):
+    out = subprocess.run([analyze_cli, "sensitivity", "--setup", bc.calib_file("paper_config_I.yaml"), "--quiet",
+                          *cli_args], capture_output=True, text=True)
+    assert (out.returncode, out.stdout, out.stderr) == (2, "", "ballchain_analyze: %s\n" % line)
 
 
 def test_tare_finds_the_background(setup_I):

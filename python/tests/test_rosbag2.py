@@ -64,6 +64,27 @@ def run_module(*args):
     return subprocess.run([sys.executable, "-m", "ballchain.rosbag2", *args], capture_output=True, text=True)
 
 
+def write_log(path, events):
+    """An LCM log of (receive time us, channel, data) events; returns its path."""
+    log = lcm.EventLog(str(path), "w")
+    for utime, channel, data in events:
+        log.write_event(utime, channel, data)
+    log.close()
+    return str(path)
+
+
+def shape_events(model, count):
+    """count SHAPE events, 2 ms apart: (receive time us, channel, data)."""
+    return [(T0_US + 2000 * k + 80, "BALLCHAIN_SHAPE",
+             shape_message(model, bc.gamma_from_phi_psi(0.5, 0.1 * k), k, T0_US + 2000 * k).encode())
+            for k in range(count)]
+
+
+def bag_times_ns(bag, topic):
+    with Reader(bag) as reader:
+        return [t for c, t, _ in reader.messages() if c.topic == topic]
+
+
 def test_bag_reads_back(tmp_path, recorded_log):
     log_path, model = recorded_log
     bag = str(tmp_path / "bag")
@@ -123,3 +144,29 @@ def test_errors(tmp_path, recorded_log):
     os.mkdir(tmp_path / "exists")
     out = run_module(log_path, str(tmp_path / "exists"))
     assert out.returncode == 2 and "must be new" in out.stderr
+
+
+def test_events_whose_times_do_not_fit_a_bag_are_skipped_and_counted(tmp_path, setup_I):
+    # A bag's times are signed 64-bit nanoseconds: 2^62 us overflows them, a negative time is before any.
+    good = shape_events(bc.FieldModel(setup_I), 4)
+    _, channel, data = good[0]
+    log_path = write_log(tmp_path / "run.lcmlog", good[:2] + [(2**62, channel, data), (-1, channel, data)] + good[2:])
+    bag = str(tmp_path / "bag")
+    out = run_module(log_path, bag)
+    assert out.returncode == 0, out.stderr
+    assert "2  (events with times out of a bag's range)" in out.stdout
+    assert bag_times_ns(bag, "/ballchain/tip") == [utime * 1000 for utime, _, _ in good]
+
+
+@pytest.mark.parametrize("bytes_left", [5, 60], ids=["in its header", "in its data"])
+def test_a_truncated_last_event_is_counted(tmp_path, setup_I, bytes_left):
+    events = shape_events(bc.FieldModel(setup_I), 3)
+    log_path = write_log(tmp_path / "run.lcmlog", events)
+    _, channel, data = events[-1]
+    last_event_bytes = 28 + len(channel) + len(data)  # LCM's event header is 28 bytes
+    os.truncate(log_path, os.path.getsize(log_path) - last_event_bytes + bytes_left)
+    bag = str(tmp_path / "bag")
+    out = run_module(log_path, bag)
+    assert out.returncode == 0, out.stderr
+    assert "1  (truncated last event)" in out.stdout
+    assert bag_times_ns(bag, "/ballchain/tip") == [utime * 1000 for utime, _, _ in events[:-1]]

@@ -34,6 +34,21 @@ std::vector<double> inclusive_range(double lo, double hi, double step) {
   return v;
 }
 
+std::string number_text(double value) {
+  std::ostringstream text;  // -5, 1001, nan, inf: as a user would type them
+  text << value;
+  return text.str();
+}
+
+// "name: must be <rule>, got <the first value that breaks it>"; empty when none does.
+template <typename Keeps>
+std::string first_breach(const char* name, const std::vector<double>& values, Keeps keeps, const std::string& rule) {
+  for (double value : values) {
+    if (!keeps(value)) return std::string(name) + ": must be " + rule + ", got " + number_text(value);
+  }
+  return {};
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------
@@ -72,8 +87,18 @@ std::vector<ObservabilityPoint> observability_grid(const Setup& setup, double ph
 // ---------------------------------------------------------------------------
 // Sensitivity
 
+std::string sensitivity_options_error(const SensitivityOptions& options) {
+  const auto noise_level = [](double pct) { return pct >= 0.0 && pct <= kMaxSensitivityNoisePct; };  // NaN fails
+  const auto finite = [](double value) { return std::isfinite(value); };
+  const std::string noise_range = "in [0, " + number_text(kMaxSensitivityNoisePct) + "]";
+  if (std::string e = first_breach("noise_pct", options.noise_pct, noise_level, noise_range); !e.empty()) return e;
+  if (options.samples < 1) return "samples: must be >= 1, got " + std::to_string(options.samples);
+  if (std::string e = first_breach("phi_deg", options.phi_deg, finite, "finite"); !e.empty()) return e;
+  return first_breach("psi_deg", options.psi_deg, finite, "finite");
+}
+
 std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const SensitivityOptions& options) {
-  if (options.samples < 1) throw std::invalid_argument("samples must be at least 1");
+  if (const std::string error = sensitivity_options_error(options); !error.empty()) throw std::invalid_argument(error);
   // The Monte Carlo's noise is the same on x, y and z (a fraction of |q|, or
   // of each |q_i| regardless of axis): the estimator is told so (equal
   // noise_T on every axis, hence uniform channel weights, as the paper's

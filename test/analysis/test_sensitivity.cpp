@@ -7,7 +7,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <iostream>
+#include <limits>
+#include <stdexcept>
+#include <utility>
 
 #include "ballchain/analysis.hpp"
 #include "ballchain/setup.hpp"
@@ -115,6 +119,36 @@ TEST(Sensitivity, PerChannelNoiseIsSmallerAndSeedsReproduce) {
   o.reference = NoiseReference::kChannel;
   o.seed = 2;
   EXPECT_NE(sensitivity_analysis(config_I(), o)[0].max_tip_error_pct, a[0].max_tip_error_pct);
+}
+
+TEST(Sensitivity, OptionsBreakingTheSharedRuleAreRefusedWithOneLine) {
+  // The rule ballchain_analyze and the Python package share: the bounds are
+  // in, NaN and what lies outside are out, each named with its value.
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  SensitivityOptions o;
+  o.noise_pct = {0.0, 1000.0};
+  o.samples = 1;
+  EXPECT_EQ(sensitivity_options_error(o), "");
+  const std::vector<std::pair<std::function<void(SensitivityOptions&)>, std::string>> breaches = {
+      {[](SensitivityOptions& b) { b.noise_pct = {5.0, -5.0}; }, "noise_pct: must be in [0, 1000], got -5"},
+      {[](SensitivityOptions& b) { b.noise_pct = {1000.5}; }, "noise_pct: must be in [0, 1000], got 1000.5"},
+      {[](SensitivityOptions& b) { b.noise_pct = {kNaN}; }, "noise_pct: must be in [0, 1000], got nan"},
+      {[](SensitivityOptions& b) { b.samples = 0; }, "samples: must be >= 1, got 0"},
+      {[](SensitivityOptions& b) { b.phi_deg = {-kInf}; }, "phi_deg: must be finite, got -inf"},
+      {[](SensitivityOptions& b) { b.psi_deg = {0.0, kNaN}; }, "psi_deg: must be finite, got nan"},
+  };
+  for (const auto& [breach, line] : breaches) {
+    SensitivityOptions bad = o;
+    breach(bad);
+    EXPECT_EQ(sensitivity_options_error(bad), line);
+    try {
+      sensitivity_analysis(config_I(), bad);
+      ADD_FAILURE() << "ran with " << line;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_EQ(e.what(), line);
+    }
+  }
 }
 
 }  // namespace

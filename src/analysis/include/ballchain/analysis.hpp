@@ -87,9 +87,20 @@ struct SensitivityRow {
   double max_tip_error_pct = 0.0, mean_tip_error_pct = 0.0;
 };
 
+/// Noise levels sensitivity_analysis takes: [0, kMaxSensitivityNoisePct] %.
+inline constexpr double kMaxSensitivityNoisePct = 1000.0;
+
+/// The rule for SensitivityOptions, the one ballchain_analyze and the Python
+/// package apply: every noise_pct in [0, kMaxSensitivityNoisePct], samples
+/// >= 1, every phi_deg and psi_deg finite (NaN breaks each). Empty when the
+/// options keep it, else one line naming the argument and its first bad
+/// value: "noise_pct: must be in [0, 1000], got -5".
+std::string sensitivity_options_error(const SensitivityOptions& options);
+
 /// One row per (phi, psi, noise) in that nesting order. Each configuration
 /// draws from its own generator seeded from (seed, its index), so a row does
-/// not depend on which other rows are computed.
+/// not depend on which other rows are computed. Throws std::invalid_argument
+/// with sensitivity_options_error's line for options that break the rule.
 std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const SensitivityOptions& options);
 
 // ---------------------------------------------------------------------------
