@@ -99,6 +99,11 @@ fi
 lcm_url="udpm://239.255.76.67:7667?ttl=0"
 work=$(mktemp -d /tmp/ballchain_demo_XXXXXX)
 pids=()
+# Every program dies with this script, also when it is killed without a
+# chance to clean up (SIGKILL): the kernel sends each a SIGTERM when its
+# parent exits (util-linux's setpriv, PR_SET_PDEATHSIG).
+child=()
+if command -v setpriv >/dev/null 2>&1; then child=(setpriv --pdeathsig TERM --); fi
 cleanup() {
   trap - INT TERM EXIT
   for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
@@ -123,7 +128,7 @@ wait_for_pty() {
 if [ "$view" = 1 ]; then
   listen=(--port "$view_port")
   [ -n "${BALLCHAIN_VIEW_FD:-}" ] && listen=(--listen-fd "$BALLCHAIN_VIEW_FD")
-  "$bin/apps/ballchain_view/ballchain_view" --setup "$setup" --lcm-url "$lcm_url" "${listen[@]}" \
+  "${child[@]}" "$bin/apps/ballchain_view/ballchain_view" --setup "$setup" --lcm-url "$lcm_url" "${listen[@]}" \
     >"$work/view.out" 2>"$work/view.err" &
   pids+=($!)
   [ -n "${BALLCHAIN_VIEW_FD:-}" ] && eval "exec ${BALLCHAIN_VIEW_FD}<&-"
@@ -135,13 +140,13 @@ fi
 
 what="a real board on $device"
 if [ -z "$device" ] && [ "$simavr" = 1 ]; then
-  "$bin/sim/ballchain_simavr_board" --setup "$setup" --trajectory sweep --noise-uT "$noise_uT" \
+  "${child[@]}" "$bin/sim/ballchain_simavr_board" --setup "$setup" --trajectory sweep --noise-uT "$noise_uT" \
     >"$work/board.out" 2>"$work/board.err" &
   pids+=($!)
   device=$(wait_for_pty "$work/board.out")
   what="the firmware in simavr on $device (its truth is not published)"
 elif [ -z "$device" ]; then
-  "$bin/apps/ballchain_sim/ballchain_sim" --setup "$setup" --rate-hz "$rate_hz" --trajectory sweep \
+  "${child[@]}" "$bin/apps/ballchain_sim/ballchain_sim" --setup "$setup" --rate-hz "$rate_hz" --trajectory sweep \
     --noise-uT "$noise_uT" --lcm-url "$lcm_url" --link "$work/board" >"$work/board.out" 2>"$work/board.err" &
   pids+=($!)
   wait_for_pty "$work/board.out" >/dev/null
@@ -150,7 +155,7 @@ elif [ -z "$device" ]; then
 fi
 # SHAPE: the tracking filter; SHAPE_FRAME: the per-frame estimate beside it
 # (the monitor shows both errors).
-"$bin/apps/ballchain_server/ballchain_server" --setup "$setup" --device "$device" --baud "$baud" \
+"${child[@]}" "$bin/apps/ballchain_server/ballchain_server" --setup "$setup" --device "$device" --baud "$baud" \
   --lcm-url "$lcm_url" --per-frame-channel 2>"$work/server.err" &
 pids+=($!)
 sleep 0.3
@@ -160,6 +165,6 @@ fi
 echo "demo: $what -> ballchain_server -> LCM (${BALLCHAIN_DEMO_IN_NETNS:+private network namespace, }$lcm_url)"
 echo "demo: setup $setup; Ctrl-C stops everything$([ "$duration_s" != 0 ] && echo " (or after $duration_s s)")"
 [ "$view" = 1 ] && grep '^view: ' "$work/view.out"
-"$bin/apps/ballchain_server/ballchain_monitor" --setup "$setup" --lcm-url "$lcm_url" --duration-s "$duration_s" &
+"${child[@]}" "$bin/apps/ballchain_server/ballchain_monitor" --setup "$setup" --lcm-url "$lcm_url" --duration-s "$duration_s" &
 pids+=($!)
 wait "${pids[-1]}" || true

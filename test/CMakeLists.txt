@@ -80,6 +80,9 @@ if(PROJECT_BINARY_DIR STREQUAL "${PROJECT_SOURCE_DIR}/build/release" AND TARGET 
   add_test(NAME demo_runs
     COMMAND bash -c "out=$(\"$0\" --seconds 3 2>&1) || { echo \"$out\"; exit 1; }; echo \"$out\"; grep -Eq 'monitor: filter \\(SHAPE\\): [1-9][0-9]* estimates' <<<\"$out\"" ${demo})
   set_tests_properties(demo_runs PROPERTIES LABELS "demo" TIMEOUT 300 RUN_SERIAL TRUE)
+  # Killed with SIGKILL (no trap runs), the demo's programs go with it.
+  add_test(NAME demo_dies_with_its_children COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/demo_kill_test.sh ${demo})
+  set_tests_properties(demo_dies_with_its_children PROPERTIES LABELS "demo" TIMEOUT 300 RUN_SERIAL TRUE)
   if(TARGET ballchain_view)
     add_test(NAME demo_view_runs
       COMMAND bash -c "out=$(\"$0\" --view --view-port 0 --seconds 3 2>&1) || { echo \"$out\"; exit 1; }; echo \"$out\"; grep -Eq '^view: http://127.0.0.1:[0-9]+/$' <<<\"$out\"" ${demo})

@@ -130,6 +130,14 @@ TEST(SetupFile, PhysicalInvariants) {
   expect_error(replace(kValid, "[0, 0.0405, 0]", "[0, 0.001, 0.13095]"), "sensors[1].position_m",
                "inside ball 3 of the chain at phi 0 deg, psi 0 deg");
   expect_error(replace(kValid, "name: s1", "name: s0"), "sensors[1].name", "duplicate");
+  // Names become ROS topics and frame ids: letters, digits, '_' and '-' only
+  // ("../../evil topic" made /ballchain/../../evil topic/field).
+  expect_error(replace(kValid, "name: s1", "name: \"../../evil topic\""), "sensors[1].name",
+               "sensor name '../../evil topic' may hold letters, digits, '_' and '-' only");
+  expect_error(replace(kValid, "name: s1", "name: \"s\\0x\""), "sensors[1].name", "may hold letters");
+  expect_error(replace(kValid, "name: s1", "name: \"\""), "sensors[1].name", "empty sensor name");
+  expect_error(replace(kValid, "name: s1", "name: " + std::string(33, 'a')), "sensors[1].name",
+               "longer than 32 characters");
   expect_error(replace(kValid, "0x0D", "0x0C"), "sensors[1].i2c_address", "duplicate");
   expect_error(replace(kValid, "0x0D", "200"), "sensors[1].i2c_address", "7-bit");
 }

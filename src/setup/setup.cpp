@@ -280,6 +280,22 @@ SensorSettings read_settings(const Reader& in, const YAML::Node& node, const std
   return base;
 }
 
+// A sensor's name becomes a ROS topic (/ballchain/NAME/field), a frame id
+// and a CSV/JSON key: letters, digits, '_' and '-' only, 1 to 32 of them.
+std::string sensor_name_problem(const std::string& name) {
+  constexpr std::size_t kMaxLength = 32;
+  if (name.empty()) return "empty sensor name";
+  if (name.size() > kMaxLength) return "sensor name longer than " + std::to_string(kMaxLength) + " characters";
+  for (const char c : name) {
+    const bool allowed = (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-';
+    if (!allowed) {
+      return "sensor name '" + printable(name) + "' may hold letters, digits, '_' and '-' only (it names ROS topics "
+             "and frames)";
+    }
+  }
+  return {};
+}
+
 SensorSpec read_sensor(const Reader& in, const YAML::Node& node, const std::string& field,
                        const std::optional<SensorSettings>& common) {
   in.expect_map(node, field,
@@ -343,6 +359,8 @@ void validate_setup(const Setup& setup, const std::string& source) {
   for (int j = 0; j < setup.num_sensors(); ++j) {
     const SensorSpec& s = setup.sensors[j];
     const std::string field = "sensors[" + std::to_string(j) + "]";
+    const std::string name_problem = sensor_name_problem(s.name);
+    if (!name_problem.empty()) in.fail(field + ".name", name_problem);
     if (!names.insert(s.name).second) in.fail(field + ".name", "duplicate sensor name '" + printable(s.name) + "'");
     if (s.i2c_address < 0 || s.i2c_address > 0x7F) in.fail(field + ".i2c_address", "not a 7-bit I2C address");
     if (!addresses.insert(s.i2c_address).second) in.fail(field + ".i2c_address", "duplicate I2C address");
