@@ -31,6 +31,7 @@
 #include <iostream>
 #include <memory>
 #include <optional>
+#include <string>
 #include <thread>
 
 #include "app_support.hpp"
@@ -45,6 +46,20 @@ constexpr size_t kMaxBuffered = 4096;  // like a USB-serial adapter: stale data 
 }  // namespace
 
 namespace {
+
+// The datasheet violations the sensor models saw (a read before the data
+// was ready, a wrong byte count, ...): one line at exit, with the first.
+void report_violations(const ballchain::sim::SimavrBoard& board) {
+  std::size_t count = 0;
+  std::string first;
+  for (int j = 0; j < board.num_sensors(); ++j) {
+    const auto& errors = board.sensor(j).protocol_errors();
+    if (first.empty() && !errors.empty()) first = errors.front();
+    count += errors.size();
+  }
+  std::cerr << "ballchain_simavr_board: " << count << " datasheet violations by the firmware"
+            << (first.empty() ? std::string() : " (first: " + first + ")") << "\n";
+}
 
 int run(int argc, char** argv) {
   CLI::App app{"Runs the ballchain firmware in simavr with simulated MLX90393s; UART on a pty"};
@@ -154,6 +169,7 @@ int run(int argc, char** argv) {
     }
   }
   if (dropped > 0) std::cerr << "ballchain_simavr_board: dropped " << dropped << " bytes nobody read\n";
+  report_violations(*board);
   close(slave);
   close(master);
   return 0;

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -34,8 +35,9 @@ constexpr double kPhiRate = 0.5, kPsi = kPi / 3;
 
 Eigen::Vector2d truth_gamma(double t) { return gamma_from_phi_psi(0.3 + kPhiRate * t, kPsi); }
 
-// Writes the sweep with datasheet noise (default settings), with or without t_s.
-std::string write_sweep(const std::string& name, bool with_time) {
+// Writes the sweep with datasheet noise (default settings), with or without
+// t_s; the rows' t_s advance by time_step_s (the true frame period by default).
+std::string write_sweep(const std::string& name, bool with_time, double time_step_s = 1.0 / kRateHz) {
   const Setup setup = load_setup(kConfigI);
   const FieldModel model(rig_model(setup));
   const SensorNoise noise = default_sensor_noise_T();
@@ -50,7 +52,7 @@ std::string write_sweep(const std::string& name, bool with_time) {
       s.field_T[i] += (i % 3 == 2 ? noise.sigma_z_T : noise.sigma_xy_T) * n01(rng);
     s.phi_deg = phi_from_gamma(truth_gamma(t)) * kDegPerRad;
     s.psi_deg = kPsi * kDegPerRad;
-    if (with_time) s.t_s = t;
+    if (with_time) s.t_s = k * time_step_s;
     samples.push_back(s);
   }
   const std::string path = ballchain::testing::temp_path(name);
@@ -124,6 +126,39 @@ TEST(AnalyzeFilterCli, WithoutATimeColumnRateHzGivesTheTimes) {
   EXPECT_FALSE(rb.back().contains("t_s"));
   std::remove(timed.c_str());
   std::remove(untimed.c_str());
+}
+
+// A clock that barely advances (t_s + 1e-300 s a row: a board timer that
+// stopped, a recording whose times lost their resolution) is a time fault:
+// after the first row, every row says so and carries its own per-frame
+// estimate; the rows reported converged stay within 3 sigma of their own
+// tip_std_m (a consistent estimator: ~0.3 % beyond). Filter and smoother.
+TEST(AnalyzeFilterCli, FrozenClockRowsAreTimeFaultsAndHonest) {
+  const std::string path = write_sweep("sweep_frozen.csv", true, 1e-300);
+  for (const char* mode : {"--filter", "--smooth"}) {
+    const auto r = run_analyze(std::string("estimate ") + mode + " --setup " + kConfigI + " --data " + path);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto rows = rows_of(r.out);
+    ASSERT_EQ(rows.size(), static_cast<std::size_t>(kFrames));
+    int converged = 0, beyond = 0, faults = 0;
+    double error_sum = 0.0;
+    for (const nlohmann::json& row : rows) {
+      faults += row["filter_status"].get<std::string>() == "time_fault";
+      if (row["status"].get<std::string>() != "converged") continue;
+      ++converged;
+      const double error = row["tip_error_m"].get<double>();
+      error_sum += error;
+      beyond += error > 3.0 * row["tip_std_m"].get<double>();
+    }
+    std::printf("[ measured ] %s, t_s + 1e-300 s a row: %d of %d rows time faults, %d converged, mean tip error %.3f mm, "
+                "%d beyond 3 sigma\n",
+                mode, faults, kFrames, converged, 1e3 * error_sum / std::max(converged, 1), beyond);
+    EXPECT_EQ(faults, kFrames - 1) << mode;
+    EXPECT_EQ(rows.front()["filter_status"].get<std::string>(), "initialised") << mode;
+    EXPECT_GT(converged, kFrames / 2) << mode;
+    EXPECT_LE(beyond, 0.03 * converged) << mode;
+  }
+  std::remove(path.c_str());
 }
 
 TEST(AnalyzeFilterCli, FilterExcludesTrackAndSmooth) {

@@ -11,8 +11,12 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cstdio>
+#include <limits>
 #include <random>
+#include <string>
 
 #include "ballchain/channel_noise.hpp"
 #include "ballchain/sensor_noise.hpp"
@@ -579,6 +583,164 @@ TEST(Filter, StepFromTheTimesAndATimeGapReinitialises) {
   EXPECT_EQ(reset.reinit_cause, FilterReinitCause::kReset);
   EXPECT_EQ(reset.status, FilterStatus::kReinitialised);
   EXPECT_EQ(filter.update(run.q_T[103], run.t_s[103] + 1.0).status, FilterStatus::kUpdated);
+}
+
+// The board's clock stands still while frames keep arriving, over
+// [from_s, to_s) of the run; then it goes on from where it stood. *first
+// and *end: the frames that repeat the time of the one before them.
+SimRun with_frozen_clock(SimRun run, double from_s, double to_s, std::size_t* first = nullptr,
+                         std::size_t* end = nullptr) {
+  const auto at = [&run](double t) {
+    return static_cast<std::size_t>(std::lower_bound(run.t_s.begin(), run.t_s.end(), t) - run.t_s.begin());
+  };
+  const std::size_t i0 = at(from_s), i1 = at(to_s);
+  const double stood_s = run.t_s[i0], lost_s = run.t_s[i1 - 1] - stood_s;
+  for (std::size_t k = i0; k < run.t_s.size(); ++k) run.t_s[k] = k < i1 ? stood_s : run.t_s[k] - lost_s;
+  if (first != nullptr) *first = i0 + 1;
+  if (end != nullptr) *end = i1;
+  return run;
+}
+
+// Of the estimates reported converged: how many have a tip error beyond 3
+// sigma of their own tip covariance (squared Mahalanobis distance above the
+// 2-dof quantile at 99.73 %; the covariance has rank 2, the tip moving on a
+// surface). A consistent estimator: 0.27 %.
+struct Honesty {
+  int converged = 0, beyond_3_sigma = 0;
+  double max_error_m = 0.0, sigma_at_max_m = 0.0;
+  void add(const FieldModel& model, const ShapeEstimate& e, const Eigen::Vector2d& truth) {
+    if (!e.usable()) return;
+    const Eigen::Vector3d d = e.tip_m - model.tip_m(truth);
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(e.tip_cov_m2);
+    double m2 = 0.0;
+    for (int i = 0; i < 3; ++i) {
+      const double lambda = eig.eigenvalues()[i];
+      if (lambda > 1e-9 * eig.eigenvalues()[2]) m2 += std::pow(eig.eigenvectors().col(i).dot(d), 2) / lambda;
+    }
+    ++converged;
+    beyond_3_sigma += m2 > kChi2Dof2ThreeSigma;
+    if (d.norm() > max_error_m) {
+      max_error_m = d.norm();
+      sigma_at_max_m = std::sqrt(e.tip_cov_m2.trace());
+    }
+  }
+  double fraction() const { return converged > 0 ? static_cast<double>(beyond_3_sigma) / converged : 0.0; }
+  static constexpr double kChi2Dof2ThreeSigma = 11.829;  // -2 ln(1 - 0.9973)
+};
+
+// A frozen clock (dt = 0 while frames arrive) is a time fault: the frames
+// get their own per-frame estimate, honest about its covariance, never a
+// filter step without process noise; when the clock goes on, the filter
+// re-initialises. The smoother does not link across the frozen frames.
+TEST(Filter, FrozenClockIsATimeFaultAndEstimatesStayHonest) {
+  const ballchain::Setup setup = paper();
+  const FieldModel model(rig_model(setup));
+  std::size_t first = 0, end = 0;
+  const SimRun run = with_frozen_clock(hand_run(model, 1), 2.0, 5.5, &first, &end);
+  std::vector<FilterEstimate> filtered;
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s, FilterOptions(), &filtered);
+  Honesty filter, smoother;
+  int faults = 0;
+  for (std::size_t k = first; k < end; ++k) {
+    filter.add(model, filtered[k].shape, run.gamma[k]);
+    smoother.add(model, smoothed[k].shape, run.gamma[k]);
+    faults += filtered[k].status == FilterStatus::kTimeFault;
+  }
+  std::printf("frozen clock, %zu frames: filter: %d converged, %.1f %% beyond 3 sigma, max tip error %.2f mm (sigma %.2f "
+              "mm); smoother: %d converged, %.1f %% beyond 3 sigma, max %.2f mm (sigma %.2f mm); time faults %d\n",
+              end - first, filter.converged, 100 * filter.fraction(), 1e3 * filter.max_error_m,
+              1e3 * filter.sigma_at_max_m, smoother.converged, 100 * smoother.fraction(), 1e3 * smoother.max_error_m,
+              1e3 * smoother.sigma_at_max_m, faults);
+  EXPECT_EQ(faults, static_cast<int>(end - first));
+  EXPECT_EQ(filtered.back().time_faults, end - first);
+  EXPECT_EQ(smoothed[first].status, FilterStatus::kTimeFault);
+  EXPECT_GT(filter.converged, 0.9 * (end - first));
+  EXPECT_LE(filter.fraction(), 0.03);
+  EXPECT_LE(smoother.fraction(), 0.03);
+  // The clock goes on: the filter starts again from that frame and tracks.
+  const FilterEstimate& resumed = filtered[end];
+  EXPECT_EQ(resumed.status, FilterStatus::kReinitialised);
+  EXPECT_EQ(resumed.reinit_cause, FilterReinitCause::kTimeFault);
+  Errors after;
+  for (std::size_t k = end + 200; k < run.q_T.size(); ++k) after.add(tip_error(model, filtered[k].shape, run.gamma[k]));
+  EXPECT_LT(after.mean_m, 0.4e-3);
+}
+
+// What counts as a clock that stands still, and what follows: a step in
+// [0, min_step_s) is a time fault (1e-300 s too), counted, reported with
+// this frame's own covariance and a record the smoother does not link; a
+// step of min_step_s is not; backwards stays a time gap; the clock going
+// on, or reset(), starts the filter again.
+TEST(Filter, StepBelowMinStepIsATimeFault) {
+  const ballchain::Setup setup = paper();
+  const FieldModel model(rig_model(setup));
+  const SimRun run = slow_run(model, 0.5, 72);
+  Filter creeping(rig_model(setup));
+  EXPECT_EQ(creeping.update(run.q_T[0], 0.0).status, FilterStatus::kInitialised);
+  EXPECT_EQ(creeping.update(run.q_T[1], 1e-300).status, FilterStatus::kTimeFault);
+
+  Filter filter(rig_model(setup));
+  std::size_t k = 0;
+  for (; k < 100; ++k) ASSERT_NE(filter.update(run.q_T[k], run.t_s[k]).status, FilterStatus::kTimeFault) << k;
+  const double t = run.t_s[k - 1];
+  const FilterEstimate frozen = filter.update(run.q_T[k++], t);
+  EXPECT_EQ(frozen.status, FilterStatus::kTimeFault);
+  EXPECT_EQ(frozen.time_faults, 1u);
+  EXPECT_TRUE(frozen.shape.usable());
+  EXPECT_FALSE(frozen.reinitialised);
+  EXPECT_EQ(frozen.reinitialisations, 1u);
+  EXPECT_TRUE(filter.last_record().valid);
+  EXPECT_TRUE(filter.last_record().restart);
+  // Its covariance is this frame's alone, as a fresh filter starts with.
+  Filter fresh(rig_model(setup));
+  const FilterEstimate own = fresh.update(run.q_T[k - 1], 0.0);
+  EXPECT_LT((frozen.shape.gamma - own.shape.gamma).norm(), 1e-6);
+  const double own_trace = frozen.noise_scale * own.shape.gamma_cov.trace();  // the filter's noise level
+  EXPECT_NEAR(frozen.shape.gamma_cov.trace(), own_trace, 1e-3 * own_trace);
+  // Frozen, with too few channels: a time fault with no estimate.
+  Channels two = Channels::Constant(std::nan(""));
+  two.head<2>() = run.q_T[k].head<2>();
+  const FilterEstimate empty = filter.update(two, t);
+  EXPECT_EQ(empty.status, FilterStatus::kTimeFault);
+  EXPECT_FALSE(empty.shape.usable());
+  EXPECT_FALSE(filter.last_record().valid);
+  EXPECT_EQ(filter.update(run.q_T[k++], t).time_faults, 3u);
+  // The clock goes on by min_step_s: not a fault; the filter starts again.
+  const double min_step = filter.options().min_step_s;
+  const FilterEstimate resumed = filter.update(run.q_T[k++], t + min_step);
+  EXPECT_EQ(resumed.status, FilterStatus::kReinitialised);
+  EXPECT_EQ(resumed.reinit_cause, FilterReinitCause::kTimeFault);
+  EXPECT_EQ(resumed.time_faults, 3u);
+  const FilterEstimate next = filter.update(run.q_T[k++], t + min_step + kFramePeriod_s);
+  EXPECT_EQ(next.status, FilterStatus::kUpdated);
+  // Backwards is a time gap, as before, not a fault.
+  const FilterEstimate back = filter.update(run.q_T[k++], t);
+  EXPECT_EQ(back.reinit_cause, FilterReinitCause::kTimeGap);
+  EXPECT_EQ(back.time_faults, 3u);
+  // reset() forgets the clock too: the next frame starts, frozen or not.
+  EXPECT_EQ(filter.update(run.q_T[k++], t).status, FilterStatus::kTimeFault);
+  filter.reset();
+  const FilterEstimate reset = filter.update(run.q_T[k++], t);
+  EXPECT_EQ(reset.status, FilterStatus::kReinitialised);
+  EXPECT_EQ(reset.reinit_cause, FilterReinitCause::kReset);
+  EXPECT_EQ(filter.update(run.q_T[k++], t).status, FilterStatus::kTimeFault);
+}
+
+// min_step_s is checked like every option: positive, below max_gap_s.
+TEST(Filter, MinStepIsAValidatedOption) {
+  std::string why;
+  FilterOptions bad;
+  bad.min_step_s = 0.0;
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_EQ(why, "filter.min_step_s: must be positive, got 0");
+  bad.min_step_s = 0.3;
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_EQ(why, "filter.min_step_s: must be below max_gap_s, got 0.3");
+  bad.min_step_s = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_EQ(why, "filter.min_step_s: must be positive, got nan");
+  EXPECT_THROW(Filter(rig_model(paper()), bad), std::invalid_argument);
+  EXPECT_DOUBLE_EQ(FilterOptions().min_step_s, 1e-5);
 }
 
 TEST(Filter, SaturatedMaskedAndEmptyFramesAreLeftOut) {

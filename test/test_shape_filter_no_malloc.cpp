@@ -29,8 +29,9 @@ void run_without_heap(const FilterOptions& options) {
   std::mt19937 rng(3);
   std::normal_distribution<double> noise(0.0, 3e-6);
   // A sweep to the bend limit and beyond, an outlier, a NaN sensor, a
-  // jump (re-initialisation by rejections), a time gap (re-initialisation),
-  // a frame with too few channels.
+  // frozen clock (time faults, then a re-initialisation), a jump
+  // (re-initialisation by rejections), a time gap (re-initialisation), a
+  // frame with too few channels.
   std::vector<typename ShapeFilter<N>::Channels> q;
   std::vector<double> t;
   for (int i = 0; i < 400; ++i) {
@@ -46,11 +47,11 @@ void run_without_heap(const FilterOptions& options) {
     if (i >= 150 && i < 200) s.template segment<3>(3).setConstant(std::numeric_limits<double>::quiet_NaN());
     if (i == 250) s.setConstant(std::numeric_limits<double>::quiet_NaN());
     q.push_back(s);
-    t.push_back(i * 2.033e-3 + (i >= 350 ? 1.0 : 0.0));
+    t.push_back(i >= 200 && i < 220 ? t.back() : i * 2.033e-3 + (i >= 350 ? 1.0 : 0.0));
   }
   const FilterEstimate first = filter.update(q[0], t[0]);
   ASSERT_EQ(first.status, FilterStatus::kInitialised);
-  int gated = 0, reinit = 0, predicted = 0, boundary = 0, nis_high = 0;
+  int gated = 0, reinit = 0, predicted = 0, boundary = 0, nis_high = 0, time_faults = 0;
   long allocations = 0;
   {
     Counting c;
@@ -60,6 +61,7 @@ void run_without_heap(const FilterOptions& options) {
       reinit += e.reinitialised;
       nis_high += e.reinit_cause == FilterReinitCause::kNisHigh;
       predicted += e.status == FilterStatus::kPredicted;
+      time_faults += e.status == FilterStatus::kTimeFault;
       boundary += e.shape.psi_rad > kPi - 1e-4;
     }
     filter.reset();
@@ -73,7 +75,8 @@ void run_without_heap(const FilterOptions& options) {
   } else {
     EXPECT_GE(nis_high, 1);  // the running-NIS check's cold start ran too
   }
-  EXPECT_GE(reinit, 3);  // the jump, the gap, reset()
+  EXPECT_GE(reinit, 4);  // after the frozen clock, the jump, the gap, reset()
+  EXPECT_EQ(time_faults, 20);
   EXPECT_EQ(predicted, 1);
   EXPECT_GE(boundary, 10);
 }

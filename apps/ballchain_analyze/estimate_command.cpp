@@ -81,8 +81,10 @@ void add_estimate_command(CLI::App& app, Runner& run) {
                                "The rows are a recording: the filter, then its RTS smoother over all rows");
   track->excludes(filter)->excludes(smooth);
   filter->excludes(smooth);
+  // At most 10 kHz (an MLX90393 gives < 700 frames/s): rows closer than the
+  // filter's min_step_s would all be time faults.
   sub->add_option("--rate-hz", options->rate_hz, "Frame rate for --filter/--smooth when the CSV has no t_s column")
-      ->check(finite_positive(1e6));
+      ->check(finite_positive(1e4));
   set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& writer) {
     const std::vector<FieldSample> samples =
         options->data_path == "-" ? read_field_csv(std::cin, "stdin", setup.num_sensors())

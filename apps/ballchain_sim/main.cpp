@@ -24,7 +24,10 @@
 // --garbage-every, --bad-crc-every, --reset-after-s (the board restarts:
 // sequence, clock and settings from scratch), --ignore-settings (accept
 // SET_SETTINGS but keep the old settings), --refuse-settings (refuse every
-// SET_SETTINGS).
+// SET_SETTINGS), --reset-on-settings (restart instead of applying them),
+// --info-claims-settings (INFO states them, the samples keep the old ones),
+// --sample-utime-fault (sensor 0's sample_utime 0, or 30 min ahead), and
+// --freeze-clock-after-s (micros() stops).
 #include <CLI/CLI.hpp>
 #include <fcntl.h>
 #include <poll.h>
@@ -199,10 +202,12 @@ constexpr const char* kProgram = "ballchain_sim";
 struct Options {
   std::string setup_path, lcm_url, prefix = "BALLCHAIN_", trajectory = "sweep", link;
   double rate_hz = 500, phi_deg = 0, psi_deg = 60, noise_uT = 1.0, sweep_period_s = 10, duration_s = 0;
-  double reopen_after_s = 0, reopen_gap_s = 0.3, reset_after_s = 0;
+  double reopen_after_s = 0, reopen_gap_s = 0.3, reset_after_s = 0, freeze_clock_after_s = 0;
+  std::string sample_utime_fault;
   std::uint64_t seed = 1, frames = 0;
   int garbage_every = 0, bad_crc_every = 0;
-  bool no_truth = false, ignore_settings = false, refuse_settings = false;
+  bool no_truth = false, ignore_settings = false, refuse_settings = false, reset_on_settings = false;
+  bool info_claims_settings = false;
 };
 
 void add_options(CLI::App& app, Options& o) {
@@ -232,8 +237,21 @@ void add_options(CLI::App& app, Options& o) {
                  "test hook: the board restarts after S s (sequence, clock and settings from scratch)");
   auto* ignore = app.add_flag("--ignore-settings", o.ignore_settings,
                               "test hook: answer SET_SETTINGS with INFO but keep the old settings");
-  app.add_flag("--refuse-settings", o.refuse_settings, "test hook: answer every SET_SETTINGS with ERROR BAD_SETTINGS")
+  auto* refuse = app.add_flag("--refuse-settings", o.refuse_settings,
+                              "test hook: answer every SET_SETTINGS with ERROR BAD_SETTINGS")
+                     ->excludes(ignore);
+  app.add_flag("--reset-on-settings", o.reset_on_settings,
+               "test hook: the board restarts on every SET_SETTINGS instead of applying it")
+      ->excludes(ignore)
+      ->excludes(refuse);
+  app.add_flag("--info-claims-settings", o.info_claims_settings,
+               "test hook: INFO states the settings of SET_SETTINGS, the samples keep (and carry) the old ones")
       ->excludes(ignore);
+  app.add_option("--sample-utime-fault", o.sample_utime_fault,
+                 "test hook: sensor 0's sample_utime is 0 (zero) or 30 min after the frame (future)")
+      ->check(CLI::IsMember({"zero", "future"}));
+  app.add_option("--freeze-clock-after-s", o.freeze_clock_after_s,
+                 "test hook: the board's micros() stops after S s (frames go on)");
 }
 
 /// LCM for the ground truth, or null (--no-truth, or LCM cannot start).
@@ -297,8 +315,10 @@ class Board {
   void reset_sensors();
   void queue(const std::uint8_t* bytes, std::size_t n);
   std::uint32_t board_utime(std::int64_t now_ns) const {
+    if (freeze_ns_ > 0) now_ns = std::min(now_ns, freeze_ns_);
     return static_cast<std::uint32_t>((now_ns - board_start_ns_) / 1000);
   }
+  void restart(std::int64_t now_ns);
   void send(std::uint8_t type, std::size_t payload_length);
   void send_error(std::uint8_t address, std::uint8_t code, std::uint8_t detail, std::int64_t now_ns);
   void send_info(std::int64_t now_ns);
@@ -322,6 +342,8 @@ class Board {
   const std::int64_t period_ns_;
   const std::int64_t read_step_us_;
   std::int64_t board_start_ns_ = 0;  // the board's micros() counts from here (restarts on --reset-after-s)
+  std::int64_t freeze_ns_ = 0;       // --freeze-clock-after-s: micros() stops here
+  std::vector<SimSensor> sampled_;   // --info-claims-settings: what the samples keep
   std::int64_t next_ns_ = 0, next_info_ns_ = 0;
   bool info_requested_ = true;
   std::vector<std::uint8_t> pending_;  // bytes the pty did not take yet
@@ -338,6 +360,17 @@ void Board::reset_sensors() {
     sensors_[j] = SimSensor{};
     sensors_[j].address = static_cast<std::uint8_t>(setup_.sensors[j].i2c_address);
   }
+  sampled_ = sensors_;
+}
+
+// The board restarts (watchdog, brown-out): sequence, clock and settings
+// from scratch.
+void Board::restart(std::int64_t now_ns) {
+  seq_ = 0;
+  board_start_ns_ = now_ns;
+  reset_sensors();
+  info_requested_ = true;
+  std::fprintf(stderr, "ballchain_sim: board reset (sequence, clock and settings restart)\n");
 }
 
 void Board::queue(const std::uint8_t* bytes, std::size_t n) {
@@ -402,6 +435,11 @@ void Board::on_set_settings(const std::uint8_t* p, std::size_t len, std::int64_t
     send_error(c.address, BALLCHAIN_ERROR_BAD_SETTINGS, known ? 0 : 1, now_ns);
     return;
   }
+  if (o_.reset_on_settings) {
+    std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s: restarting (--reset-on-settings)\n", describe(c).c_str());
+    restart(now_ns);
+    return;
+  }
   if (!o_.ignore_settings) {
     for (SimSensor& x : sensors_) {
       if (c.address != 0 && x.address != c.address) continue;
@@ -413,6 +451,7 @@ void Board::on_set_settings(const std::uint8_t* p, std::size_t len, std::int64_t
       x.osr = c.osr;
       x.dig_filt = c.dig_filt;
     }
+    if (!o_.info_claims_settings) sampled_ = sensors_;
   }
   std::fprintf(stderr, "ballchain_sim: SET_SETTINGS %s %s\n", describe(c).c_str(),
                o_.ignore_settings ? "ignored (--ignore-settings)" : "applied");
@@ -457,11 +496,14 @@ void Board::send_frame(std::int64_t now_ns, double t_s) {
   data_.board_utime = board_utime(now_ns);
   for (int j = 0; j < m_; ++j) {
     ballchain_wire_sample_t& s = data_.sensors[j];
-    const SimSensor& x = sensors_[j];
+    const SimSensor& x = sampled_[j];
     s.address = x.address;
     s.mlx_status = 0x22;
     put_settings(s, x);
     s.sample_utime = data_.board_utime - static_cast<std::uint32_t>(read_step_us_ * (m_ - j));
+    if (j == 0 && !o_.sample_utime_fault.empty()) {
+      s.sample_utime = o_.sample_utime_fault == "zero" ? 0u : data_.board_utime + 1800u * 1000000u;
+    }
     bool saturated = false;
     std::uint16_t* raw[3] = {&s.raw_x, &s.raw_y, &s.raw_z};
     for (int a = 0; a < 3; ++a) {
@@ -537,13 +579,13 @@ bool Board::run(Pty& pty) {
       if (!unplug_and_replug(pty)) return false;
       continue;
     }
-    if (!reset_done && t_s >= o_.reset_after_s) {  // the board restarts (watchdog, brown-out)
+    if (!reset_done && t_s >= o_.reset_after_s) {
       reset_done = true;
-      seq_ = 0;
-      board_start_ns_ = now_ns;
-      reset_sensors();
-      info_requested_ = true;
-      std::fprintf(stderr, "ballchain_sim: board reset (sequence, clock and settings restart)\n");
+      restart(now_ns);
+    }
+    if (freeze_ns_ == 0 && o_.freeze_clock_after_s > 0 && t_s >= o_.freeze_clock_after_s) {
+      freeze_ns_ = now_ns;
+      std::fprintf(stderr, "ballchain_sim: the board clock stops (--freeze-clock-after-s)\n");
     }
     read_commands(pty.master, now_ns);
     if (now_ns >= next_ns_) {

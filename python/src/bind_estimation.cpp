@@ -186,7 +186,8 @@ void bind_filter_estimate(nb::module_& m) {
       .def_prop_ro("state_cov", [](const FilterResult& r) { return r.filter.state_cov; },
                    "Covariance of (gamma, gamma_rate) (4, 4).")
       .def_prop_ro("filter_status", [](const FilterResult& r) { return std::string(to_string(r.filter.status)); },
-                   "'updated', 'gated', 'predicted', 'initialised', 'reinitialised' or 'not_initialised'.")
+                   "'updated', 'gated', 'predicted', 'initialised', 'reinitialised', 'not_initialised' or "
+                   "'time_fault' (the clock did not advance: the frame's own estimate).")
       .def_prop_ro("reinit_cause", [](const FilterResult& r) { return std::string(to_string(r.filter.reinit_cause)); })
       .def_prop_ro("gated", [](const FilterResult& r) { return r.filter.gated; })
       .def_prop_ro("reinitialised", [](const FilterResult& r) { return r.filter.reinitialised; })

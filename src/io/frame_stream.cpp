@@ -16,19 +16,40 @@ void FrameStream::restart() {
   header_index_ = 0;
 }
 
+namespace {
+// The settings fields of an INFO sensor entry or a DATA sample (same names).
+template <typename WireSensor>
+ballchain_wire_settings_t settings_of(const WireSensor& s) {
+  ballchain_wire_settings_t out{};
+  out.address = s.address;
+  out.gain_sel = s.gain_sel;
+  out.hallconf = s.hallconf;
+  out.res_x = s.res_x;
+  out.res_y = s.res_y;
+  out.res_z = s.res_z;
+  out.osr = s.osr;
+  out.dig_filt = s.dig_filt;
+  return out;
+}
+}  // namespace
+
 bool FrameStream::info_settings(std::uint8_t address, ballchain_wire_settings_t* settings) const {
   if (!have_info_) return false;
   for (int j = 0; j < info_.num_sensors; ++j) {
-    const ballchain_wire_info_sensor_t& s = info_.sensors[j];
+    if (info_.sensors[j].address != address) continue;
+    *settings = settings_of(info_.sensors[j]);
+    return true;
+  }
+  return false;
+}
+
+bool FrameStream::sample_settings(std::uint8_t address, ballchain_wire_settings_t* settings) const {
+  if (!have_seq_) return false;
+  for (int j = 0; j < wire_data_.num_sensors; ++j) {
+    const ballchain_wire_sample_t& s = wire_data_.sensors[j];
     if (s.address != address) continue;
-    settings->address = s.address;
-    settings->gain_sel = s.gain_sel;
-    settings->hallconf = s.hallconf;
-    settings->res_x = s.res_x;
-    settings->res_y = s.res_y;
-    settings->res_z = s.res_z;
-    settings->osr = s.osr;
-    settings->dig_filt = s.dig_filt;
+    if (s.status != BALLCHAIN_SENSOR_OK && s.status != BALLCHAIN_SENSOR_SATURATED) return false;
+    *settings = settings_of(s);
     return true;
   }
   return false;
@@ -93,6 +114,11 @@ StreamEvent FrameStream::on_frame() {
   return StreamEvent::kMalformed;
 }
 
+std::int64_t sample_age_limit_us(std::uint8_t osr, std::uint8_t dig_filt) {
+  const std::int64_t period_us = ballchain_wire_measurement_time_us(osr, dig_filt);
+  return period_us == 0 ? 0 : kSampleAgePeriods * period_us + kSampleAgeMargin_us;
+}
+
 void FrameStream::convert(const ballchain_wire_data_t& frame, std::int64_t host_utime, std::int64_t arrival_ns) {
   // Sequence gaps: a forward jump of at most kMaxSequenceGap is lost
   // frames (across the 32-bit wrap too); a backward or bigger jump is a
@@ -132,11 +158,16 @@ void FrameStream::convert(const ballchain_wire_data_t& frame, std::int64_t host_
     data_.dig_filt[j] = s.dig_filt;
     std::int8_t status = static_cast<std::int8_t>(s.status);
     // The sample's end of conversion, on the unwrapped clock: it lies a
-    // little before the frame's close (a signed 32-bit difference).
+    // little before the frame's close (a signed 32-bit difference); one
+    // outside sample_time_window_us() is not believed.
     const bool converted = status == BALLCHAIN_SENSOR_OK || status == BALLCHAIN_SENSOR_SATURATED;
-    data_.sample_utime[j] =
-        converted ? board_utime_unwrapped_ - static_cast<std::int32_t>(frame.board_utime - s.sample_utime)
-                  : board_utime_unwrapped_;
+    const std::int64_t age_us = static_cast<std::int32_t>(frame.board_utime - s.sample_utime);
+    data_.sample_utime[j] = board_utime_unwrapped_;
+    if (converted && (age_us < 0 || age_us > sample_age_limit_us(s.osr, s.dig_filt))) {
+      status = kSensorBadSampleTime;
+    } else if (converted) {
+      data_.sample_utime[j] = board_utime_unwrapped_ - age_us;
+    }
     const std::uint16_t raw[3] = {s.raw_x, s.raw_y, s.raw_z};
     const std::uint8_t res[3] = {s.res_x, s.res_y, s.res_z};
     for (int axis = 0; axis < 3; ++axis) {
@@ -158,6 +189,8 @@ void FrameStream::convert(const ballchain_wire_data_t& frame, std::int64_t host_
       data_.field_T[j] = {kNaN, kNaN, kNaN};
       if (status == kSensorSaturated) {
         ++stats_.samples_saturated;
+      } else if (status == kSensorBadSampleTime) {
+        ++stats_.samples_bad_time;
       } else {
         ++stats_.sensor_errors;
       }

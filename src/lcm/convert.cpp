@@ -131,6 +131,8 @@ const char* status_text(const shape_t& m) {
       case 2: return "filter: predicted";
       case 3: return "filter: initialised";
       case 4: return "filter: re-initialised";
+      case 5: return "filter: not-initialised";
+      case 6: return "filter: time-fault";
       default: return "filter: ?";
     }
   }

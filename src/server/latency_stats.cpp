@@ -2,6 +2,7 @@
 #include "ballchain/server/latency_stats.hpp"
 
 #include <algorithm>
+#include <cstdio>
 
 namespace ballchain::server {
 
@@ -15,6 +16,7 @@ void LatencyStats::record(std::int64_t latency_us) {
   const std::int32_t capped = static_cast<std::int32_t>(std::min<std::int64_t>(latency_us, 1 << 30));
   std::lock_guard<std::mutex> lock(mutex_);
   ++histogram_[bin];
+  max_us_ = count_ == 0 ? latency_us : std::max(max_us_, latency_us);
   ++count_;
   window_.push_back(capped);
 }
@@ -35,13 +37,15 @@ LatencyStats::Run LatencyStats::snapshot() const {
   };
   r.p50_us = quantile(0.5);
   r.p99_us = quantile(0.99);
-  for (int i = kBins - 1; i >= 0; --i) {
-    if (histogram_[i] > 0) {
-      r.max_us = i;
-      break;
-    }
-  }
+  r.max_us = static_cast<double>(max_us_);
   return r;
+}
+
+std::string LatencyStats::quantile_text(double us) {
+  if (us >= kBins - 1) return ">= " + std::to_string((kBins - 1) / 1000) + " ms";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.0f us", us);
+  return buf;
 }
 
 LatencyStats::Window LatencyStats::take_window() {

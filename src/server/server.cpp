@@ -100,6 +100,7 @@ const char* sensor_status_name(int status) {
     case 5: return "unsupported settings (HALLCONF is not 0xC)";
     case 6: return "saturated (an axis at the limit of its counts: the field is beyond its GAIN_SEL/RES range)";
     case 7: return "no sample (no conversion finished in time for the frame)";
+    case 8: return "sample time outside its frame (sample_utime after the frame's close or several conversion periods before it: a board clock or firmware fault)";
     default: return "unknown status";
   }
 }
@@ -206,13 +207,46 @@ class SettingsSync {
 
   bool active() const { return !wanted_.empty(); }
 
-  /// A new connection or a board reset: the settings go out again with the
-  /// board's next frame (a board that resets when its port opens is still
-  /// booting now and would not hear them).
+  /// A new connection: the settings go out with the board's next frame (a
+  /// board that resets when its port opens is still booting now and would
+  /// not hear them), with kMaxAttempts attempts.
   void start() {
     if (!active()) return;
     attempts_ = 0;
+    resets_after_command_ = 0;
     state_ = kArmed;
+  }
+
+  /// The board restarted: its settings are the defaults again, so they go
+  /// out again, but the attempts count on since the last success. A board
+  /// that restarts while a command awaits its answer is counted: one that
+  /// does so after every command gets kMaxAttempts of them, then up.
+  void on_board_reset() {
+    if (!active() || state_ == kGaveUp) return;
+    if (state_ == kWaiting) ++resets_after_command_;
+    if (attempts_ >= kMaxAttempts) {
+      give_up();
+      return;
+    }
+    state_ = kArmed;
+  }
+
+  /// A DATA frame: after the board confirmed the settings, the first
+  /// converted sample of each sensor must carry them too (a board whose INFO
+  /// says one thing and whose samples another is not believed).
+  void on_data(const io::FrameStream& stream) {
+    if (state_ != kDone || data_checked_.size() == wanted_.size()) return;
+    for (const Wanted& w : wanted_) {
+      if (std::find(data_checked_.begin(), data_checked_.end(), w.settings.address) != data_checked_.end()) continue;
+      ballchain_wire_settings_t have{};
+      if (!stream.sample_settings(w.settings.address, &have)) continue;  // no conversion of it in this frame
+      data_checked_.push_back(w.settings.address);
+      if (same_settings(have, w.settings)) continue;
+      log_.print("settings-data-" + std::to_string(w.settings.address),
+                 "sensor " + hex2(w.settings.address) + " (" + w.name +
+                     "): its samples carry other settings than the board's INFO confirmed: " +
+                     differences(have, w.settings) + " (counts are converted with the settings each sample carries)");
+    }
   }
 
   /// Any good frame from the board: it is listening.
@@ -240,6 +274,9 @@ class SettingsSync {
     }
     if (differ_.empty()) {
       state_ = kDone;
+      attempts_ = 0;
+      resets_after_command_ = 0;
+      data_checked_.clear();
       log_.line("board confirms the setup's sensor settings (" + std::to_string(wanted_.size()) + " sensor" +
                 (wanted_.size() == 1 ? "" : "s") + ", " + std::to_string(commands_.size()) + " command" +
                 (commands_.size() == 1 ? "" : "s") + ")");
@@ -294,12 +331,29 @@ class SettingsSync {
     }
   }
 
+  /// Gave up (this connection sends no more settings commands).
+  bool gave_up() const { return state_ == kGaveUp; }
+
  private:
   struct Wanted {
     ballchain_wire_settings_t settings;
     std::string name;
   };
   enum State { kIdle, kArmed, kWaiting, kDone, kGaveUp };
+
+  void give_up() {
+    state_ = kGaveUp;
+    const std::string n = std::to_string(resets_after_command_);
+    log_.print("settings-board-resets",
+               resets_after_command_ >= kMaxAttempts
+                   ? "the board restarted after each of " + n +
+                         " settings commands (CMD_SET_SETTINGS): no more are sent on this connection; estimating "
+                         "with the settings the board delivers (each sample carries them)"
+                   : "the board restarted " + n + " times while settings commands awaited their answer, " +
+                         std::to_string(kMaxAttempts) +
+                         " attempts in all: no more are sent on this connection; estimating with the settings "
+                         "the board delivers");
+  }
 
   void send(io::SerialPort& port, std::int64_t now_ns) {
     for (const ballchain_wire_settings_t& c : commands_) {
@@ -325,7 +379,9 @@ class SettingsSync {
     std::string line;
   };
   State state_ = kIdle;
-  int attempts_ = 0;
+  int attempts_ = 0;               // since the connection or the last success
+  int resets_after_command_ = 0;   // board restarts while a command awaited its answer
+  std::vector<std::uint8_t> data_checked_;  // sensors whose samples were compared after success
   std::int64_t sent_ns_ = 0;
   std::vector<Problem> differ_;   // per the newest INFO of this attempt
   std::vector<Problem> refused_;  // ERROR BAD_SETTINGS of this attempt
@@ -369,6 +425,7 @@ struct Server::Impl {
   // ERROR frames about an address the setup lacks (the reader counts them:
   // the io layer does not know the setup).
   std::uint64_t protocol_errors = 0;
+  std::uint64_t time_faults = 0;  // DATA frames whose board clock did not advance (board_clock_stalled)
 
   // --- worker only ---------------------------------------------------------
   std::unique_ptr<AnyEstimator> estimator;  // what SHAPE carries
@@ -420,12 +477,14 @@ struct Server::Impl {
     shape_t msg;
     const EstimateStatus status = estimator->estimate(input, msg);
     // Host epoch of the measurement: the steady time shifted by the
-    // wall-minus-steady difference at the frame's arrival.
-    const std::int64_t sample_epoch_us = sample_steady_us + (f.host_utime - f.arrival_ns / 1000);
+    // wall-minus-steady difference at the frame's arrival (a stalled board
+    // clock: the arrival itself).
+    const std::int64_t stamp_steady_us = frame.board_clock_stalled ? f.arrival_ns / 1000 : sample_steady_us;
+    const std::int64_t sample_epoch_us = stamp_steady_us + (f.host_utime - f.arrival_ns / 1000);
     auto stamp = [&](shape_t& m) {
       m.utime = sample_epoch_us;
       m.seq = static_cast<std::int32_t>(f.seq);
-      const std::int64_t latency_raw_us = steady_ns() / 1000 - sample_steady_us;
+      const std::int64_t latency_raw_us = steady_ns() / 1000 - stamp_steady_us;
       m.latency_us = static_cast<std::int32_t>(std::min<std::int64_t>(latency_raw_us, 1 << 30));
     };
     stamp(msg);
@@ -437,7 +496,7 @@ struct Server::Impl {
       lcm.publish(channels.shape_frame, &frame_msg);
     }
     // latency until the publish call returned (what a subscriber can see)
-    latency.record(steady_ns() / 1000 - sample_steady_us);
+    latency.record(steady_ns() / 1000 - stamp_steady_us);
     std::lock_guard<std::mutex> lock(totals_mutex);
     ++estimates;
     if (usable(msg)) {
@@ -466,6 +525,7 @@ struct Server::Impl {
       s = stream_stats;
       msg.device_connected = connected;
       msg.protocol_errors = static_cast<std::int64_t>(protocol_errors);
+      msg.time_faults = static_cast<std::int64_t>(time_faults);
     }
     msg.frames_malformed = static_cast<std::int64_t>(s.frames_malformed);
     msg.frames_unknown = static_cast<std::int64_t>(s.other_frames);
@@ -479,6 +539,7 @@ struct Server::Impl {
     msg.frames_dropped = static_cast<std::int64_t>(s.frames_dropped + drops);
     msg.bytes_discarded = static_cast<std::int64_t>(s.bytes_discarded);
     msg.samples_saturated = static_cast<std::int64_t>(s.samples_saturated);
+    msg.samples_bad_time = static_cast<std::int64_t>(s.samples_bad_time);
     const double dt = status_last_ns > 0 ? (now_ns - status_last_ns) * 1e-9 : 0.0;
     std::uint64_t est;
     {
@@ -550,8 +611,35 @@ struct Server::Impl {
     std::uint64_t board_resets = 0;  // stream.stats().board_resets already handled
     bool have_seq = false;
     std::uint32_t last_seq = 0;
+    bool have_board_time = false;
+    std::int64_t last_board_utime = 0;
     Link(const Setup& setup, RateLimitedLog& log) : settings(setup, log) {}
   };
+
+  /// A DATA frame whose board clock did not advance past the previous
+  /// frame's by kMinBoardAdvance_us per frame: the board clock is frozen (or
+  /// crawling), so its sample times say nothing. Such frames are stamped
+  /// with their host arrival time and not used for the clock mapping; the
+  /// filter sees their (frozen) sample times and reports a time fault.
+  bool board_clock_stalled(Link& link, const io::RawField& f) {
+    const bool stalled = link.have_board_time && link.have_seq &&
+                         f.board_utime - link.last_board_utime <
+                             kMinBoardAdvance_us * static_cast<std::int64_t>(f.seq - link.last_seq);
+    link.have_board_time = true;
+    link.last_board_utime = f.board_utime;
+    if (!stalled) return false;
+    std::uint64_t n = 0;
+    {
+      std::lock_guard<std::mutex> lock(stats_mutex);
+      n = ++time_faults;
+    }
+    log.print("board-clock-stalled",
+              options.device + ": the board's clock does not advance (board_utime " + std::to_string(f.board_utime) +
+                  " us at frame " + std::to_string(f.seq) + "): a time fault (" + std::to_string(n) +
+                  " frames so far); those frames are stamped with their arrival time and the filter does not step "
+                  "on them");
+    return true;
+  }
 
   /// A new connection (or a board that restarted): the board clock starts
   /// again and the settings are sent again.
@@ -560,6 +648,7 @@ struct Server::Impl {
     link.info_logged = false;
     link.board_resets = stream.stats().board_resets;
     link.have_seq = false;
+    link.have_board_time = false;
     link.settings.start();
     send_query(port);
   }
@@ -578,13 +667,16 @@ struct Server::Impl {
           log.print("board-reset", options.device + ": the board restarted (sequence number " + from +
                                        std::to_string(f.seq) + ": backwards, or a jump of more than " +
                                        std::to_string(io::kMaxSequenceGap) + " frames)");
-          link.settings.start();
+          link.settings.on_board_reset();
+          link.have_board_time = false;
         }
-        link.have_seq = true;
-        link.last_seq = f.seq;
-        link.clock.observe(f.arrival_ns / 1000, f.board_utime);
+        link.settings.on_data(stream);
         QueuedFrame q;
         q.raw = f;
+        q.board_clock_stalled = board_clock_stalled(link, f);
+        link.have_seq = true;
+        link.last_seq = f.seq;
+        if (!q.board_clock_stalled) link.clock.observe(f.arrival_ns / 1000, f.board_utime);
         q.board_to_steady_us = link.clock.offset_us();
         ring.push(q);
         for (int j = 0; j < f.num_sensors; ++j) {
@@ -888,7 +980,7 @@ struct Server::Impl {
     } handler{*this, frames, last_message_ns, undecodable};
     ::lcm::Subscription* sub = lcm.subscribe(options.lcm_input, &Handler::on_raw, &handler);
     while (!stop.load(std::memory_order_relaxed)) {
-      if (lcm.handleTimeout(50) < 0) {
+      if (lcm.handleTimeout(50) < 0 && !stop.load(std::memory_order_relaxed)) {  // a signal (Ctrl-C) is no failure
         log.print("lcm-handle", "LCM input " + options.lcm_input + ": receiving failed");
         std::this_thread::sleep_for(std::chrono::milliseconds(50));
       }
@@ -951,6 +1043,8 @@ ServerTotals Server::totals() const {
     t.error_frames = s.stream_stats.error_frames;
     t.board_resets = s.stream_stats.board_resets;
     t.protocol_errors = s.protocol_errors;
+    t.time_faults = s.time_faults;
+    t.samples_bad_time = s.stream_stats.samples_bad_time;
     t.sequence_gaps = s.stream_stats.frames_dropped;
     t.bytes_discarded = s.stream_stats.bytes_discarded;
     t.reconnects = s.reconnects;
@@ -980,13 +1074,16 @@ std::string Server::summary_line() const {
                 "frames_ok %" PRIu64 ", frames_rejected %" PRIu64 " (bad CRC %" PRIu64 "), frames_malformed %" PRIu64
                 ", frames_dropped %" PRIu64 " (sequence gaps %" PRIu64 ", host queue %" PRIu64
                 "), bytes_discarded %" PRIu64 ", estimates %" PRIu64 " (converged %" PRIu64 ", skipped frames %" PRIu64
-                "), reconnects %" PRIu64 ", latency p50 %.0f us p99 %.0f us max %.0f us, samples_saturated %" PRIu64
-                ", board_resets %" PRIu64 ", frames_unknown %" PRIu64 ", info_frames %" PRIu64 ", error_frames %" PRIu64
-                " (protocol errors %" PRIu64 ")",
+                "), reconnects %" PRIu64 ", latency p50 %s p99 %s max %.0f us, samples_saturated %" PRIu64
+                ", samples_bad_time %" PRIu64 ", time_faults %" PRIu64 ", board_resets %" PRIu64
+                ", frames_unknown %" PRIu64 ", info_frames %" PRIu64 ", error_frames %" PRIu64 " (protocol errors %" PRIu64
+                ")",
                 t.frames_ok, t.frames_rejected, t.frames_bad_crc, t.frames_malformed, t.frames_dropped,
                 t.sequence_gaps, t.host_queue_drops, t.bytes_discarded, t.estimates, t.estimates_converged, t.skipped,
-                t.reconnects, t.latency_p50_us, t.latency_p99_us, t.latency_max_us, t.samples_saturated,
-                t.board_resets, t.frames_unknown, t.info_frames, t.error_frames, t.protocol_errors);
+                t.reconnects, LatencyStats::quantile_text(t.latency_p50_us).c_str(),
+                LatencyStats::quantile_text(t.latency_p99_us).c_str(), t.latency_max_us, t.samples_saturated,
+                t.samples_bad_time, t.time_faults, t.board_resets, t.frames_unknown, t.info_frames, t.error_frames,
+                t.protocol_errors);
   return buf;
 }
 

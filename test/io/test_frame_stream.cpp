@@ -378,6 +378,74 @@ TEST(BoardClock, FollowsABoardClockThatDrifts) {
   EXPECT_GT(worst_late, 0);
 }
 
+// One sensor at (OSR, DIG_FILT) whose conversion ended at `sample_utime`,
+// in a frame closed at `board_utime`.
+Bytes timed_sample_frame(std::uint32_t seq, std::uint32_t board_utime, std::uint32_t sample_utime, std::uint8_t osr,
+                         std::uint8_t dig_filt) {
+  ballchain_wire_data_t d{};
+  d.seq = seq;
+  d.board_utime = board_utime;
+  d.num_sensors = 1;
+  d.sensors[0].address = 0x0C;
+  d.sensors[0].gain_sel = 7;
+  d.sensors[0].hallconf = 0xC;
+  d.sensors[0].raw_x = 100;
+  d.sensors[0].osr = osr;
+  d.sensors[0].dig_filt = dig_filt;
+  d.sensors[0].sample_utime = sample_utime;
+  std::uint8_t payload[64], frame[80];
+  const std::size_t len = ballchain_wire_pack_data(&d, payload, sizeof payload);
+  const std::size_t n = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_DATA, payload, len, frame, sizeof frame);
+  return Bytes(frame, frame + n);
+}
+
+// A sample's end of conversion must lie before its frame's close, by at most
+// three of its conversion periods plus 5 ms (io::sample_age_limit_us):
+// outside that it is refused (status 8, NaN) and counted, never moving the
+// estimate's time. Before: sample_utime 0 put the sample 1000 s in the past,
+// board_utime + 30 min put it 7.5 min (int32 wrap) in the future.
+TEST(FrameStream, ASampleTimeOutsideItsFrameIsRefusedAndCounted) {
+  const std::uint32_t close = 1000000000u;  // 1000 s of board time
+  EXPECT_EQ(ballchain::io::sample_age_limit_us(0, 2), 3 * 2033 + 5000);
+  EXPECT_EQ(ballchain::io::sample_age_limit_us(3, 7), 3 * 200561 + 5000);
+  EXPECT_EQ(ballchain::io::sample_age_limit_us(4, 2), 0);
+  struct Case {
+    std::uint32_t sample_utime;
+    std::uint8_t osr, dig_filt;
+    bool believed;
+  };
+  const Case cases[] = {
+      {close - 100u, 0, 2, true},                          // just read
+      {close, 0, 2, true},                                 // at the close
+      {close - 11099u, 0, 2, true},                        // at the limit
+      {close - 11100u, 0, 2, false},                       // one us beyond it
+      {close + 1u, 0, 2, false},                           // after the close
+      {0u, 0, 2, false},                                   // a zeroed stamp
+      {close + 1800u * 1000000u, 0, 2, false},             // 30 min ahead
+      {close - 400000u, 3, 7, true},                       // OSR 3 / DIG_FILT 7: two periods
+      {close - 400000u, 0, 2, false},                      // the same age at the default
+  };
+  FrameStream s;
+  std::uint64_t refused = 0;
+  std::uint32_t seq = 0;
+  for (const Case& c : cases) {
+    feed(s, timed_sample_frame(seq, close + seq * 2033u, c.sample_utime + seq * 2033u, c.osr, c.dig_filt));
+    ++seq;
+    const auto& f = s.data();
+    if (c.believed) {
+      EXPECT_EQ(f.sensor_status[0], 0) << "sample_utime " << c.sample_utime;
+      EXPECT_EQ(f.sample_utime[0], f.board_utime - (close - c.sample_utime));
+    } else {
+      ++refused;
+      EXPECT_EQ(f.sensor_status[0], ballchain::io::kSensorBadSampleTime) << "sample_utime " << c.sample_utime;
+      EXPECT_TRUE(std::isnan(f.field_T[0][0]));
+      EXPECT_EQ(f.sample_utime[0], f.board_utime) << "a refused time never moves the frame's";
+    }
+    EXPECT_EQ(s.stats().samples_bad_time, refused);
+  }
+  EXPECT_EQ(s.stats().board_resets, 0u);
+}
+
 TEST(FrameStream, UnsupportedHallconfGivesStatusFiveAndNaN) {
   ballchain_wire_data_t d{};
   d.num_sensors = 1;

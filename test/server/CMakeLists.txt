@@ -36,6 +36,13 @@ find_program(BALLCHAIN_LCM_LOGPLAYER lcm-logplayer)
 target_compile_definitions(test_server_e2e PRIVATE
   BALLCHAIN_LCM_LOGGER="${BALLCHAIN_LCM_LOGGER}" BALLCHAIN_LCM_LOGPLAYER="${BALLCHAIN_LCM_LOGPLAYER}")
 add_dependencies(test_server_e2e ballchain_server ballchain_sim)
+# The firmware ELF in simavr behind the server, when it is built.
+if(TARGET ballchain_simavr_board)
+  target_compile_definitions(test_server_e2e PRIVATE BALLCHAIN_SIMAVR_TOOL="$<TARGET_FILE:ballchain_simavr_board>")
+  add_dependencies(test_server_e2e ballchain_simavr_board)
+else()
+  target_compile_definitions(test_server_e2e PRIVATE BALLCHAIN_SIMAVR_TOOL="")
+endif()
 set_target_properties(test_server_e2e PROPERTIES CROSSCOMPILING_EMULATOR ${CMAKE_CURRENT_SOURCE_DIR}/netns_run.sh)
 # Real processes at real rates: run alone, so the rest of the suite does not
 # starve them (the 500 Hz test counts frames).

@@ -27,11 +27,16 @@ TEST(LatencyStats, QuantilesOfTheRunToTheMicrosecond) {
 
 TEST(LatencyStats, NegativeCountsAsZeroAndTheLastBinCollectsTheSlowOnes) {
   LatencyStats s;
-  s.record(-5);
-  s.record(10'000'000);
+  for (int i = 0; i < 50; ++i) s.record(-5);
+  for (int i = 0; i < 50; ++i) s.record(10'000'000 + i);
   const LatencyStats::Run r = s.snapshot();
   EXPECT_EQ(r.p50_us, 0);
-  EXPECT_EQ(r.max_us, LatencyStats::kBins - 1);
+  EXPECT_EQ(r.p99_us, LatencyStats::kBins - 1);
+  EXPECT_EQ(r.max_us, 10'000'049) << "the maximum is exact";
+  // The summary prints a quantile in the last bin as what it is, a bound
+  // (it used to print "p99 100000 us max 100000 us").
+  EXPECT_EQ(LatencyStats::quantile_text(r.p99_us), ">= 100 ms");
+  EXPECT_EQ(LatencyStats::quantile_text(850), "850 us");
 }
 
 TEST(LatencyStats, WindowIsSinceThePreviousTakeAndExact) {

@@ -353,6 +353,157 @@ TEST_F(ServerE2E, SettingsTheBoardIgnoresAreOneLinePerSensorAndRetried) {
   EXPECT_GT(c.shapes.size(), 200u);  // estimates go on meanwhile
 }
 
+// A board that restarts on every SET_SETTINGS (a brown-out when the sensors
+// reconfigure, say) gets kMaxAttempts commands on a connection, then one
+// line, and the server estimates on with the board's own settings. Before:
+// the attempt count restarted with every board reset, 324 resets in 8 s.
+TEST_F(ServerE2E, ABoardThatRestartsOnEverySettingsCommandIsGivenUpOn) {
+  use_setup([](ballchain::Setup& s) {
+    for (auto& sensor : s.sensors) sensor.settings = ballchain::SensorSettings{7, 0xC, {0, 0, 0}, 1, 4};
+  });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "200", "--trajectory", "static", "--reset-on-settings"}, 3.0);
+  const std::string sim = sim_stderr(), err = server_stderr();
+  EXPECT_NE(sim.find("4 SET_SETTINGS commands"), std::string::npos) << sim;
+  EXPECT_NE(err.find("the board restarted after each of 4 settings commands (CMD_SET_SETTINGS): no more are sent "
+                     "on this connection; estimating with the settings the board delivers"),
+            std::string::npos)
+      << err;
+  ASSERT_FALSE(c.status.empty());
+  EXPECT_EQ(c.status.back().board_resets, 4);
+  EXPECT_GT(c.shapes.size(), 300u) << "estimates go on";
+}
+
+// Sample times outside their frame are refused and counted (STATUS
+// samples_bad_time); the estimate uses the other sensors, and its time and
+// latency stay those of the good samples. Before: sample_utime 0 moved
+// shape_t.utime seconds into the past, board_utime + 30 min gave latency_us
+// -449999711.
+TEST_F(ServerE2E, SampleTimesOutsideTheirFrameAreRefusedAndCounted) {
+  for (const char* fault : {"zero", "future"}) {
+    SCOPED_TRACE(fault);
+    ::lcm::LCM lcm(url_);
+    ASSERT_TRUE(lcm.good());
+    Collector c(lcm, prefix_);
+    run(lcm, {"--rate-hz", "200", "--trajectory", "static", "--sample-utime-fault", fault}, 1.5);
+    ASSERT_GT(c.shapes.size(), 150u);
+    ASSERT_FALSE(c.status.empty());
+    // (the last STATUS may go out before the last few frames are counted)
+    EXPECT_GE(c.status.back().samples_bad_time, static_cast<std::int64_t>(c.shapes.size()) - 10);
+    for (const auto& s : c.shapes) {
+      ASSERT_GE(s.msg.latency_us, 0) << "seq " << s.msg.seq;
+      ASSERT_LT(s.msg.latency_us, 100000) << "seq " << s.msg.seq;
+      const auto truth = c.truth_utime.find(s.msg.seq);
+      if (truth != c.truth_utime.end()) {
+        ASSERT_LT(std::abs(s.msg.utime - truth->second), 50000) << "shape utime against the sim's frame time";
+      }
+    }
+    EXPECT_NE(server_stderr().find("sensor 0x0C: sample time outside its frame"), std::string::npos)
+        << server_stderr();
+  }
+}
+
+// An INFO that states the setup's settings while the samples carry others
+// is not believed: the first converted samples after the confirmation are
+// compared, and what differs is said. Before: "confirmed", and nothing.
+TEST_F(ServerE2E, AnInfoTheSamplesContradictIsNotBelieved) {
+  use_setup([](ballchain::Setup& s) {
+    for (auto& sensor : s.sensors) sensor.settings = ballchain::SensorSettings{7, 0xC, {0, 0, 0}, 2, 3};
+  });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "200", "--trajectory", "static", "--info-claims-settings"}, 1.5);
+  const std::string err = server_stderr();
+  EXPECT_NE(err.find("board confirms the setup's sensor settings"), std::string::npos) << err;
+  for (const char* who : {"sensor 0x0C (s0)", "sensor 0x0F (s3)"}) {
+    EXPECT_NE(err.find(std::string(who) + ": its samples carry other settings than the board's INFO confirmed: OSR 0 "
+                                          "(setup 2), DIG_FILT 2 (setup 3)"),
+              std::string::npos)
+        << err;
+  }
+  EXPECT_GT(c.shapes.size(), 150u);
+}
+
+// A board clock that stops while frames go on is a time fault: counted in
+// STATUS (time_faults), one line, shapes stamped with their arrival (utime
+// goes on), and the filter does not step on frozen times: its converged
+// estimates stay within their sigma. Before: confident and wrong (tip errors
+// up to 13 mm against 0.22 mm reported, half the converged frames beyond 3
+// sigma).
+TEST_F(ServerE2E, AFrozenBoardClockIsATimeFaultAndTheEstimatesStayHonest) {
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  run(lcm, {"--rate-hz", "340", "--trajectory", "sweep", "--sweep-period-s", "4", "--noise-uT", "3",
+            "--freeze-clock-after-s", "0.8"},
+      3.0);
+  ASSERT_FALSE(c.status.empty());
+  EXPECT_GT(c.status.back().time_faults, 500) << "about 340/s after 0.8 s";
+  EXPECT_NE(server_stderr().find("the board's clock does not advance"), std::string::npos) << server_stderr();
+  ASSERT_GT(c.shapes.size(), 600u);
+  int late = 0, converged = 0, beyond_3_sigma = 0;
+  for (std::size_t i = 1; i < c.shapes.size(); ++i) {
+    const auto& m = c.shapes[i].msg;
+    ASSERT_GT(m.utime, c.shapes[i - 1].msg.utime - 20000) << "shape utime goes on";
+    const auto truth = c.truth.find(m.seq);
+    if (truth == c.truth.end() || c.truth_utime.at(m.seq) - c.truth_utime.begin()->second < 1200000) continue;
+    ++late;
+    if (m.status != 0) continue;
+    ++converged;
+    const std::vector<Collector::Received> one = {c.shapes[i]};
+    const TipErrors e = tip_errors(c, one);
+    if (e.mean_nees > 3 * 3 * 2) ++beyond_3_sigma;  // NEES of 2 dof beyond 3 sigma's worth
+  }
+  ASSERT_GT(late, 300);
+  EXPECT_LE(beyond_3_sigma, 0.05 * converged) << beyond_3_sigma << " of " << converged << " converged frames";
+}
+
+// The slowest legal setting (OSR 3, DIG_FILT 7: 200.6 ms per conversion)
+// end to end: the firmware ELF in simavr with datasheet-timed sensors,
+// ballchain_server sending the setup's settings; 0 datasheet violations and
+// converged estimates of the static shape. Before: the firmware's 16-bit
+// arithmetic waited 3.95 ms, every read answered ERROR, 0 estimates.
+TEST_F(ServerE2E, TheSlowestSettingRunsEndToEndOnTheFirmwareInSimavr) {
+  if (std::string(BALLCHAIN_SIMAVR_TOOL).empty()) GTEST_SKIP() << "the simavr board is not built";
+  use_setup([](ballchain::Setup& s) {
+    for (auto& sensor : s.sensors) sensor.settings = ballchain::SensorSettings{7, 0xC, {0, 0, 0}, 3, 7};
+  });
+  ::lcm::LCM lcm(url_);
+  ASSERT_TRUE(lcm.good());
+  Collector c(lcm, prefix_);
+  Process tool({BALLCHAIN_SIMAVR_TOOL, "--setup", setup_path_, "--trajectory", "static", "--phi-deg", "30",
+                "--psi-deg", "60", "--datasheet-noise"},
+               dir_ + "/tool.err");
+  const std::string line = tool.read_line(10000);
+  ASSERT_EQ(line.rfind("pty: ", 0), 0u) << line;
+  device_ = line.substr(5);
+  auto server = start_server({"--status-period-s", "0.5"});
+  ballchain::test::spin(lcm, 5.0);
+  server->signal(SIGINT);
+  EXPECT_EQ(server->wait(5000), 0) << server_stderr();
+  tool.signal(SIGTERM);
+  EXPECT_EQ(tool.wait(5000), 0);
+  const std::string err = server_stderr(), tool_err = ballchain::test::read_file(dir_ + "/tool.err");
+  EXPECT_NE(err.find("board confirms the setup's sensor settings"), std::string::npos) << err;
+  EXPECT_NE(tool_err.find(" 0 datasheet violations by the firmware"), std::string::npos) << tool_err;
+  const ballchain::Setup setup = ballchain::load_setup(setup_path_);
+  const ballchain::FieldModel model(ballchain::rig_model(setup));
+  const Eigen::Vector3d tip = model.tip_m(ballchain::gamma_from_phi_psi(30 * ballchain::kRadPerDeg,
+                                                                        60 * ballchain::kRadPerDeg));
+  int converged = 0;
+  for (const auto& s : c.shapes) {
+    if (s.msg.status != 0) continue;
+    ++converged;
+    const Eigen::Vector3d got(s.msg.tip_m[0], s.msg.tip_m[1], s.msg.tip_m[2]);
+    EXPECT_LT((got - tip).norm(), 0.05 * model.chain_length_m()) << "seq " << s.msg.seq;
+  }
+  // 5 frames/s, the first after the settings took effect (~0.5 s).
+  EXPECT_GE(converged, 15) << c.shapes.size() << " shapes\n" << err;
+}
+
 TEST_F(ServerE2E, SettingsTheBoardRefusesAreReportedAndRetried) {
   use_setup([](ballchain::Setup& s) { s.sensors[1].settings = ballchain::SensorSettings{6, 0xC, {0, 0, 0}, 0, 3}; });
   ::lcm::LCM lcm(url_);

@@ -28,7 +28,11 @@
 // the prediction returned; divergence (several consecutive rejections, or
 // a running NIS / dof far out while a cold start disagrees) and time gaps
 // re-initialise from ShapeEstimator::estimate on the frame, and the
-// estimate says so. |gamma| <= pi always holds.
+// estimate says so. A clock that stands still while frames arrive (a step
+// below min_step_s) is a time fault: no filter step (one with dt = 0 adds
+// no process noise, so its covariance would shrink while the shape moves);
+// the frame's own estimate instead, and a re-initialisation when the clock
+// advances again. |gamma| <= pi always holds.
 //
 // Real-time contract: update() never allocates (members sized at
 // construction; test_shape_filter_no_malloc counts malloc in Release).
@@ -119,6 +123,9 @@ struct FilterOptions {
   double nis_window_s = 0.1;
   /// A time step above this (or a negative one) re-initialises, s.
   double max_gap_s = 0.25;
+  /// A time step in [0, min_step_s) is a time fault: the clock did not
+  /// advance while a frame arrived (an MLX90393 needs >= 1.4 ms a frame), s.
+  double min_step_s = 1e-5;
 
   /// True when every option is in range (a NaN is in no range); otherwise
   /// false, and *error (when given) names the first bad one as
@@ -155,6 +162,8 @@ struct FilterOptions {
     require(divergence_nis_ratio > 1.0, "divergence_nis_ratio", "above 1", divergence_nis_ratio);
     positive("nis_window_s", nis_window_s);
     positive("max_gap_s", max_gap_s);
+    positive("min_step_s", min_step_s);
+    require(min_step_s < max_gap_s, "min_step_s", "below max_gap_s", min_step_s);
     require(model_sigma_T >= 0.0, "model_sigma_T", "at least 0", model_sigma_T);
     positive("noise_scale_window_s", noise_scale_window_s);
     positive("min_noise_scale", min_noise_scale);
@@ -179,6 +188,11 @@ enum class FilterStatus : std::int8_t {
   kReinitialised = 4,
   /// No estimate yet (the first frames had too few channels).
   kNotInitialised = 5,
+  /// The clock did not advance (0 <= dt < min_step_s): no filter step; the
+  /// estimate is this frame's own (a per-frame solve, its covariance from
+  /// this frame alone). The filter re-initialises when the clock advances
+  /// (FilterReinitCause::kTimeFault).
+  kTimeFault = 6,
 };
 
 enum class FilterReinitCause : std::int8_t {
@@ -188,6 +202,7 @@ enum class FilterReinitCause : std::int8_t {
   kNisHigh = 3,                ///< running NIS / dof high and the cold start disagreed
   kTimeGap = 4,                ///< dt > max_gap_s or dt < 0
   kReset = 5,                  ///< reset() was called
+  kTimeFault = 6,              ///< the clock stood still (FilterStatus::kTimeFault) and advances again
 };
 
 const char* to_string(FilterStatus status);
@@ -203,7 +218,8 @@ struct FilterEstimate {
   /// kInvalidInput when the frame was not used (gated, too few channels),
   /// the cold start's on a (re)initialisation, with lost_track_recovered set
   /// on a re-initialisation; cold_start (and ambiguous, runner_up) on a
-  /// (re)initialisation. noise_T: RMS of the used channels'
+  /// (re)initialisation. On a time fault: the per-frame solve's report and
+  /// status, its covariance from this frame alone. noise_T: RMS of the used channels'
   /// sigma, noise scale included.
   ShapeEstimate shape;
   Eigen::Vector2d gamma_rate = Eigen::Vector2d::Zero();  ///< rad/s
@@ -228,8 +244,8 @@ struct FilterEstimate {
   double t_s = 0.0, dt_s = 0.0;
   /// Channels left out because the caller's mask said so (bit i, first 64).
   std::uint64_t excluded = 0;
-  /// Totals since construction.
-  std::uint64_t frames = 0, gated_frames = 0, reinitialisations = 0;
+  /// Totals since construction (time_faults: frames with status kTimeFault).
+  std::uint64_t frames = 0, gated_frames = 0, reinitialisations = 0, time_faults = 0;
 };
 
 /// What the smoother needs of one step: the posterior, the prediction it
@@ -285,10 +301,11 @@ class ShapeFilter {
   /// time t_s (seconds, any origin, increasing). Bit i of exclude_mask
   /// leaves channel i out of this step (as a NaN does). Never allocates.
   [[nodiscard]] FilterEstimate update(const Channels& q_meas_T, double t_s, std::uint64_t exclude_mask = 0);
-  /// Forget the state: the next update() cold-starts (cause kReset).
+  /// Forget the state and the clock: the next update() cold-starts (cause kReset).
   void reset() {
-    if (initialised_) pending_cause_ = FilterReinitCause::kReset;
+    if (initialised_ || clock_stalled_) pending_cause_ = FilterReinitCause::kReset;
     initialised_ = false;
+    clock_stalled_ = false;
   }
 
   /// The step the last update() made, for rts_smooth().
@@ -318,7 +335,22 @@ class ShapeFilter {
   void predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
                     StateCov& F) const;
   void constrain(State& x, const StateCov& P) const;
+  // A solve that gives a shape (a re-initialisation starts from it, a time
+  // fault reports it).
+  static bool has_solution(const ShapeEstimate& e) {
+    return e.status != EstimateStatus::kInvalidInput && e.status != EstimateStatus::kSolverFailure &&
+           e.status != EstimateStatus::kNoSignal;
+  }
+  // The clock did not advance since the last frame the filter took.
+  bool clock_stood_still(double dt) const {
+    return (initialised_ || clock_stalled_) && dt >= 0.0 && dt < options_.min_step_s;
+  }
+  void frame_state(const ShapeEstimate& frame, State& x, StateCov& P, Eigen::Matrix2d& A);
+  void adopt_report(const ShapeEstimate& frame, FilterEstimate& out) const;
+  void restart_modes(const State& x, const StateCov& P);
+  void record_restart(const State& x, const StateCov& P, const FilterEstimate& out);
   bool reinitialise(FilterReinitCause cause, FilterEstimate& out);
+  void time_fault(FilterEstimate& out);
   void combine(State& x, StateCov& P) const;
   void fill_shape(const State& x, const StateCov& P, FilterEstimate& out);
   void fill_residual(FilterEstimate& out, const Eigen::Matrix2d& A);
@@ -339,6 +371,7 @@ class ShapeFilter {
 
   Mode modes_[kMaxModes];
   bool initialised_ = false;
+  bool clock_stalled_ = false;  // a time fault since the last (re)initialisation or reset()
   FilterReinitCause pending_cause_ = FilterReinitCause::kFirstFrame;
   double t_prev_s_ = 0.0;
   int consecutive_rejections_ = 0;
@@ -346,7 +379,7 @@ class ShapeFilter {
   double time_since_init_s_ = 0.0;
   double time_since_check_s_ = 0.0;
   double agreement_gate_ = 0.0;  // chi-square, 2 dof, at the gate's tail
-  std::uint64_t frames_ = 0, gated_frames_ = 0, reinitialisations_ = 0;
+  std::uint64_t frames_ = 0, gated_frames_ = 0, reinitialisations_ = 0, time_faults_ = 0;
   double noise_scale_ = 1.0;         // variance multiplier in use
   double noise_ratio_mean_ = 1.0;    // running mean of the unscaled NIS / dof
   std::uint64_t noise_samples_ = 0;
@@ -360,8 +393,9 @@ class ShapeFilter {
 /// smoothed estimate uses every frame of its segment (a segment ends at a
 /// re-initialisation). Returns one FilterEstimate per record: state, shape
 /// (tip, balls, covariances recomputed from the smoothed state with
-/// `model`), status of the record's step; records before the first
-/// estimate come back kNotInitialised. With the IMM, the step between
+/// `model`), status of the record's step; records without an estimate
+/// (before the first, or a time fault with no solve) come back with
+/// shape.status kInvalidInput. With the IMM, the step between
 /// records is the moment-matched Gaussian of the mixture (exact mean and
 /// covariance of the prediction and its cross-covariance; the smoother
 /// then treats it as Gaussian).
@@ -401,6 +435,7 @@ inline const char* to_string(FilterStatus status) {
     case FilterStatus::kInitialised: return "initialised";
     case FilterStatus::kReinitialised: return "reinitialised";
     case FilterStatus::kNotInitialised: return "not_initialised";
+    case FilterStatus::kTimeFault: return "time_fault";
   }
   return "unknown";
 }
@@ -413,6 +448,7 @@ inline const char* to_string(FilterReinitCause cause) {
     case FilterReinitCause::kNisHigh: return "nis_high";
     case FilterReinitCause::kTimeGap: return "time_gap";
     case FilterReinitCause::kReset: return "reset";
+    case FilterReinitCause::kTimeFault: return "time_fault";
   }
   return "unknown";
 }
@@ -631,56 +667,51 @@ void ShapeFilter<N>::update_noise_scale(double nis, int dof, double dt) {
   noise_scale_ = std::min(options_.max_noise_scale, std::max(options_.min_noise_scale, noise_ratio_mean_));
 }
 
+// This frame alone as a state: gamma from the per-frame solve, its
+// covariance this frame's information there with the filter's per-channel
+// weights (A), the rate 0 +- initial_rate_sigma_rad_s.
 template <int N>
-bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) {
-  const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
-  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure ||
-      cold.status == EstimateStatus::kNoSignal) {
-    return false;
-  }
-  // Prior of gamma: this frame's information at the cold start's solution,
-  // with the filter's per-channel weights.
-  Eigen::Matrix2d A;
+void ShapeFilter<N>::frame_state(const ShapeEstimate& frame, State& x, StateCov& P, Eigen::Matrix2d& A) {
   Eigen::Vector2d b;
   double rr = 0.0;
-  linearise(cold.gamma, A, b, rr);
+  linearise(frame.gamma, A, b, rr);
   Eigen::Matrix2d P_gamma = A.inverse();
   if (!P_gamma.allFinite() || detail::reciprocal_condition(A) < 1e-9) {
     P_gamma = Eigen::Matrix2d::Identity() * 0.25;  // unobservable here: a wide prior
   }
-  State x = State::Zero();
-  x.template head<2>() = cold.gamma;
-  StateCov P = StateCov::Zero();
+  x.setZero();
+  x.template head<2>() = frame.gamma;
+  P.setZero();
   P.template topLeftCorner<2, 2>() = P_gamma;
   P.template bottomRightCorner<2, 2>() =
       Eigen::Matrix2d::Identity() * options_.initial_rate_sigma_rad_s * options_.initial_rate_sigma_rad_s;
+}
+
+// The per-frame solve's report (status, ambiguity, iterations) as this
+// step's, with the filter's own view of the channels.
+template <int N>
+void ShapeFilter<N>::adopt_report(const ShapeEstimate& frame, FilterEstimate& out) const {
+  const std::uint64_t not_finite = out.shape.dropped_not_finite, saturated = out.shape.dropped_saturated;
+  const int used = out.shape.channels_used;
+  out.shape = frame;
+  out.shape.dropped_not_finite = not_finite;
+  out.shape.dropped_saturated = saturated;
+  out.shape.channels_used = used;
+}
+
+template <int N>
+void ShapeFilter<N>::restart_modes(const State& x, const StateCov& P) {
   for (int j = 0; j < num_modes_; ++j) {
     modes_[j].x = x;
     modes_[j].P = P;
     modes_[j].probability = 1.0 / num_modes_;
   }
-  const bool first = cause == FilterReinitCause::kFirstFrame;
-  initialised_ = true;
-  consecutive_rejections_ = 0;
-  nis_ratio_mean_ = 1.0;
-  time_since_init_s_ = 0.0;
-  time_since_check_s_ = 0.0;
-  ++reinitialisations_;
-  // Keep the cold start's report (status, ambiguity, iterations), with the
-  // filter's drops, covariance and residual.
-  const std::uint64_t not_finite = out.shape.dropped_not_finite, saturated = out.shape.dropped_saturated;
-  const int used = out.shape.channels_used;
-  out.shape = cold;
-  out.shape.dropped_not_finite = not_finite;
-  out.shape.dropped_saturated = saturated;
-  out.shape.channels_used = used;
-  out.shape.cold_start = true;
-  out.shape.lost_track_recovered = !first;
-  out.status = first ? FilterStatus::kInitialised : FilterStatus::kReinitialised;
-  out.reinit_cause = cause;
-  out.reinitialised = true;
-  fill_shape(x, P, out);
-  fill_residual(out, A);
+}
+
+// A step that does not link to the previous one (the smoother starts a new
+// segment here).
+template <int N>
+void ShapeFilter<N>::record_restart(const State& x, const StateCov& P, const FilterEstimate& out) {
   record_.t_s = out.t_s;
   record_.dt_s = out.dt_s;
   record_.x = record_.x_pred = x;
@@ -689,7 +720,67 @@ bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) 
   record_.valid = true;
   record_.restart = true;
   record_.status = out.status;
+}
+
+template <int N>
+bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) {
+  const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
+  if (!has_solution(cold)) return false;
+  State x;
+  StateCov P;
+  Eigen::Matrix2d A;
+  frame_state(cold, x, P, A);
+  restart_modes(x, P);
+  const bool first = cause == FilterReinitCause::kFirstFrame;
+  initialised_ = true;
+  clock_stalled_ = false;
+  consecutive_rejections_ = 0;
+  nis_ratio_mean_ = 1.0;
+  time_since_init_s_ = 0.0;
+  time_since_check_s_ = 0.0;
+  ++reinitialisations_;
+  // Keep the cold start's report, with the filter's covariance and residual.
+  adopt_report(cold, out);
+  out.shape.cold_start = true;
+  out.shape.lost_track_recovered = !first;
+  out.status = first ? FilterStatus::kInitialised : FilterStatus::kReinitialised;
+  out.reinit_cause = cause;
+  out.reinitialised = true;
+  fill_shape(x, P, out);
+  fill_residual(out, A);
+  record_restart(x, P, out);
   return true;
+}
+
+// The clock stood still: this frame's own estimate instead of a filter step,
+// and a re-initialisation (kTimeFault) on the first frame it advances on,
+// as after reset(). The per-frame solve is a cold start on the first frozen
+// frame, then warm-started along them.
+template <int N>
+void ShapeFilter<N>::time_fault(FilterEstimate& out) {
+  ++time_faults_;
+  if (initialised_) pending_cause_ = FilterReinitCause::kTimeFault;
+  initialised_ = false;
+  const ShapeEstimate frame = clock_stalled_ ? estimator_.track(q_cold_T_) : estimator_.estimate(q_cold_T_);
+  clock_stalled_ = true;
+  out.status = FilterStatus::kTimeFault;
+  adopt_report(frame, out);
+  if (!has_solution(frame)) {  // nothing to report but the solve's status
+    record_ = FilterStepRecord();
+    record_.t_s = out.t_s;
+    record_.dt_s = out.dt_s;
+    record_.restart = true;
+    record_.status = out.status;
+    return;
+  }
+  State x;
+  StateCov P;
+  Eigen::Matrix2d A;
+  frame_state(frame, x, P, A);
+  restart_modes(x, P);  // no mode is known: fill_shape reports them equally likely
+  fill_shape(x, P, out);
+  fill_residual(out, A);
+  record_restart(x, P, out);
 }
 
 template <int N>
@@ -710,11 +801,18 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
     out.frames = frames_;
     out.gated_frames = gated_frames_;
     out.reinitialisations = reinitialisations_;
+    out.time_faults = time_faults_;
     out.nis_ratio_mean = nis_ratio_mean_;
     out.noise_scale = noise_scale_;
     return out;
   };
   double dt = t_s - t_prev_s_;
+  if (clock_stood_still(dt)) {
+    out.dt_s = dt;
+    t_prev_s_ = t_s;
+    time_fault(out);
+    return finish();
+  }
   const bool gap = initialised_ && !(dt >= 0.0 && dt <= options_.max_gap_s);
   if (!initialised_ || gap) {
     out.dt_s = initialised_ ? dt : 0.0;
@@ -961,10 +1059,7 @@ bool ShapeFilter<N>::check_consistency(double dt, int used, const State& x, cons
   }
   time_since_check_s_ = 0.0;
   const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
-  if (cold.status == EstimateStatus::kInvalidInput || cold.status == EstimateStatus::kSolverFailure ||
-      cold.status == EstimateStatus::kNoSignal) {
-    return false;
-  }
+  if (!has_solution(cold)) return false;
   const Eigen::Vector2d d = cold.gamma - x.template head<2>();
   const Eigen::LDLT<Eigen::Matrix2d> S(P.template topLeftCorner<2, 2>() + cold.gamma_cov);
   if (!(d.dot(S.solve(d)) > agreement_gate_)) return false;
@@ -1000,10 +1095,10 @@ inline std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std
     FilterEstimate& e = out[k];
     e.t_s = records[k].t_s;
     e.dt_s = records[k].dt_s;
-    e.status = records[k].status;
-    e.reinitialised = records[k].restart && records[k].valid;
+    e.status = records[k].status;  // kNotInitialised, or kTimeFault, when not valid
+    e.reinitialised = records[k].valid && (e.status == FilterStatus::kInitialised ||
+                                           e.status == FilterStatus::kReinitialised);
     if (!records[k].valid) {
-      e.status = FilterStatus::kNotInitialised;
       e.shape.status = EstimateStatus::kInvalidInput;
       continue;
     }

@@ -23,13 +23,26 @@
 namespace ballchain::io {
 
 /// raw_field_t.sensor_status value when the host cannot convert the counts
-/// (a HALLCONF other than 0xC). 0..4, 6 and 7 are the board's codes.
+/// (a HALLCONF other than 0xC, GAIN_SEL beyond 7). 0..4, 6 and 7 are the
+/// board's codes, 5 and 8 the host's.
 inline constexpr std::int8_t kSensorUnsupportedSettings = 5;
 /// An axis at the limit of its counts (BALLCHAIN_SENSOR_SATURATED): set by the
 /// board, or by the host when a raw word hits ballchain_wire_raw_saturated().
 inline constexpr std::int8_t kSensorSaturated = BALLCHAIN_SENSOR_SATURATED;
 /// The board had no finished conversion of this sensor for the frame.
 inline constexpr std::int8_t kSensorNoSample = BALLCHAIN_SENSOR_NO_SAMPLE;
+/// Host status: the sample's end of conversion (sample_utime) lies after
+/// the frame's close or further before it than sample_age_limit_us(): a
+/// board clock or firmware fault; the sample is not used.
+inline constexpr std::int8_t kSensorBadSampleTime = 8;
+/// A frame closes within 1.5 periods of its first sample and holds each
+/// sensor's newest conversion, so a sample is at most about two of its
+/// periods old; three, plus a margin for a slow loop, is the limit.
+inline constexpr std::int64_t kSampleAgePeriods = 3;
+inline constexpr std::int64_t kSampleAgeMargin_us = 5000;
+/// The oldest a sample at (OSR, DIG_FILT) may be when its frame closes, us
+/// (0 for settings outside the datasheet's fields: no age is plausible).
+std::int64_t sample_age_limit_us(std::uint8_t osr, std::uint8_t dig_filt);
 inline constexpr int kMaxSensors = BALLCHAIN_WIRE_MAX_SENSORS;
 /// The largest forward sequence jump counted as lost frames: two seconds at
 /// 500 Hz. A bigger jump (one frame with seq + 0x7FFFFFFE) is not 2^31 lost
@@ -86,6 +99,8 @@ struct StreamStats {
   /// Sensor samples refused as saturated (status 6: flagged by the board, or
   /// a raw word at its RES's limit); never used as a reading.
   std::uint64_t samples_saturated = 0;
+  /// Samples refused for their sample_utime (kSensorBadSampleTime).
+  std::uint64_t samples_bad_time = 0;
   /// All frames the decoder rejected (what status_t.frames_bad_crc reports).
   std::uint64_t frames_rejected() const { return frames_bad_crc + frames_too_long + frames_bad_version; }
 };
@@ -124,6 +139,10 @@ class FrameStream {
   /// The settings in force of the sensor at `address` per the last INFO
   /// (address set to it), or false when no INFO lists it.
   bool info_settings(std::uint8_t address, ballchain_wire_settings_t* settings) const;
+  /// The settings a conversion of the sensor at `address` in the last DATA
+  /// frame was made with (its sample's status OK or saturated), or false
+  /// when that frame has no conversion of it.
+  bool sample_settings(std::uint8_t address, ballchain_wire_settings_t* settings) const;
   const ballchain_wire_error_t& error() const { return error_; }
   /// Version byte of the last rejected header (for "board speaks protocol N").
   std::uint8_t last_bad_version() const { return last_bad_version_; }

@@ -23,6 +23,9 @@ struct QueuedFrame {
   io::RawField raw;
   /// Host steady clock (us) of a board instant = board us + this.
   std::int64_t board_to_steady_us = 0;
+  /// The board's clock did not advance at this frame (a time fault): its
+  /// sample times are meaningless, the host stamps it with its arrival.
+  bool board_clock_stalled = false;
 };
 
 class FrameRing {

@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <mutex>
+#include <string>
 #include <vector>
 
 namespace ballchain::server {
@@ -23,7 +24,9 @@ class LatencyStats {
   /// Thread-safe.
   void record(std::int64_t latency_us);
 
-  /// The whole run, from the histogram (quantiles to the microsecond).
+  /// The whole run: quantiles from the histogram (to the microsecond; a
+  /// quantile in the last bin is kBins - 1, i.e. ">= 100 ms"), the exact
+  /// maximum.
   struct Run {
     std::uint64_t count = 0;
     double p50_us = 0, p99_us = 0, max_us = 0;
@@ -38,10 +41,14 @@ class LatencyStats {
   };
   Window take_window();
 
+  /// "850 us", or ">= 100 ms" for a histogram quantile in the last bin.
+  static std::string quantile_text(double us);
+
  private:
   mutable std::mutex mutex_;
   std::vector<std::uint64_t> histogram_;  // under mutex_
   std::uint64_t count_ = 0;               // under mutex_
+  std::int64_t max_us_ = 0;               // under mutex_
   std::vector<std::int32_t> window_;      // under mutex_
   std::vector<std::int32_t> spare_;       // take_window() only: swapped with window_
 };

@@ -54,6 +54,11 @@ enum class EstimatorKind {
 /// timestamps (10^15 us) must not hang the replay.
 inline constexpr double kMaxReplayPauseS = 1.0;
 
+/// A board clock that advances less than this per DATA frame is stalled
+/// (frozen): no board delivers frames 10 us apart (the MLX90393 needs
+/// ~2 ms per conversion, ballchain_sim runs at most 20 kHz, 50 us).
+inline constexpr std::int64_t kMinBoardAdvance_us = 10;
+
 /// The channel replays read unless told otherwise: what a live server with
 /// the default prefix publishes (and `lcm-logger -c BALLCHAIN_RAW` records).
 inline constexpr const char* kDefaultRawChannel = "BALLCHAIN_RAW";
@@ -104,6 +109,12 @@ struct ServerTotals {
   std::uint64_t sequence_gaps = 0, host_queue_drops = 0, estimates = 0, skipped = 0, reconnects = 0;
   std::uint64_t raw_published = 0, estimates_converged = 0, estimates_not_converged = 0;
   std::uint64_t samples_saturated = 0;  ///< sensor samples refused as saturated (status 6)
+  /// Sensor samples refused for their time (status 8: sample_utime after
+  /// the frame's close, or older than io::sample_age_limit_us()).
+  std::uint64_t samples_bad_time = 0;
+  /// DATA frames whose board clock did not advance (a frozen clock): stamped
+  /// with their arrival time; the filter reports a time fault for them.
+  std::uint64_t time_faults = 0;
   /// Measurement (mean end of conversion of the samples used, board clock
   /// mapped to host time) to the return of the SHAPE publish call.
   double latency_p50_us = 0, latency_p99_us = 0, latency_max_us = 0;
