@@ -174,7 +174,8 @@ void bind_filter_options(nb::module_& m) {
       .def_rw("divergence_rejections", &FilterOptions::divergence_rejections)
       .def_rw("divergence_nis_ratio", &FilterOptions::divergence_nis_ratio)
       .def_rw("nis_window_s", &FilterOptions::nis_window_s)
-      .def_rw("max_gap_s", &FilterOptions::max_gap_s);
+      .def_rw("max_gap_s", &FilterOptions::max_gap_s)
+      .def_rw("min_step_s", &FilterOptions::min_step_s);
 }
 
 void bind_filter_estimate(nb::module_& m) {

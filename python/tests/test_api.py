@@ -80,6 +80,19 @@ def test_bad_filter_options_are_value_errors(setup_I):
     options.max_gap_s = -1.0
     with pytest.raises(ValueError, match="filter.max_gap_s: must be positive, got -1"):
         bc.ShapeFilter(setup_I, options)
+    options = bc.FilterOptions()
+    assert options.min_step_s == pytest.approx(1e-5)
+    options.min_step_s = 0.0
+    with pytest.raises(ValueError, match="filter.min_step_s: must be positive, got 0"):
+        bc.ShapeFilter(setup_I, options)
+
+
+def test_a_frozen_clock_is_a_time_fault(setup_I):
+    model = bc.FieldModel(setup_I)
+    q = model.field(bc.gamma_from_phi_psi(0.5, 1.0))
+    f = bc.ShapeFilter(setup_I)
+    statuses = [f.update(q, t_s=1.0).filter_status for _ in range(3)]
+    assert statuses == ["initialised", "time_fault", "time_fault"]
 
 
 def test_field_csv_round_trip(tmp_path, setup_I):

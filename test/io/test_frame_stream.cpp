@@ -143,21 +143,30 @@ TEST(FrameStream, GoldenInfoAndErrorFramesAreTyped) {
 }
 
 // A one-sensor frame from the shared encoder with the words and RES given.
-Bytes one_sensor_frame(std::uint8_t status, std::uint8_t res, std::uint16_t x, std::uint16_t y, std::uint16_t z) {
+// A DATA frame of sensor 0x0C alone (GAIN_SEL 7, HALLCONF 0xC), the rest of
+// its sample as `edit` leaves it.
+template <typename Edit>
+Bytes one_sensor_frame(Edit edit) {
   ballchain_wire_data_t d{};
   d.num_sensors = 1;
   d.sensors[0].address = 0x0C;
-  d.sensors[0].status = status;
   d.sensors[0].gain_sel = 7;
   d.sensors[0].hallconf = 0xC;
-  d.sensors[0].res_x = d.sensors[0].res_y = d.sensors[0].res_z = res;
-  d.sensors[0].raw_x = x;
-  d.sensors[0].raw_y = y;
-  d.sensors[0].raw_z = z;
+  edit(d);
   std::uint8_t payload[64], frame[80];
   const std::size_t len = ballchain_wire_pack_data(&d, payload, sizeof payload);
   const std::size_t n = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_DATA, payload, len, frame, sizeof frame);
   return Bytes(frame, frame + n);
+}
+
+Bytes one_sensor_frame(std::uint8_t status, std::uint8_t res, std::uint16_t x, std::uint16_t y, std::uint16_t z) {
+  return one_sensor_frame([&](ballchain_wire_data_t& d) {
+    d.sensors[0].status = status;
+    d.sensors[0].res_x = d.sensors[0].res_y = d.sensors[0].res_z = res;
+    d.sensors[0].raw_x = x;
+    d.sensors[0].raw_y = y;
+    d.sensors[0].raw_z = z;
+  });
 }
 
 TEST(FrameStream, TheHostRefusesAWordAtTheLimitOfItsResolution) {
@@ -382,21 +391,14 @@ TEST(BoardClock, FollowsABoardClockThatDrifts) {
 // in a frame closed at `board_utime`.
 Bytes timed_sample_frame(std::uint32_t seq, std::uint32_t board_utime, std::uint32_t sample_utime, std::uint8_t osr,
                          std::uint8_t dig_filt) {
-  ballchain_wire_data_t d{};
-  d.seq = seq;
-  d.board_utime = board_utime;
-  d.num_sensors = 1;
-  d.sensors[0].address = 0x0C;
-  d.sensors[0].gain_sel = 7;
-  d.sensors[0].hallconf = 0xC;
-  d.sensors[0].raw_x = 100;
-  d.sensors[0].osr = osr;
-  d.sensors[0].dig_filt = dig_filt;
-  d.sensors[0].sample_utime = sample_utime;
-  std::uint8_t payload[64], frame[80];
-  const std::size_t len = ballchain_wire_pack_data(&d, payload, sizeof payload);
-  const std::size_t n = ballchain_wire_encode(BALLCHAIN_WIRE_TYPE_DATA, payload, len, frame, sizeof frame);
-  return Bytes(frame, frame + n);
+  return one_sensor_frame([&](ballchain_wire_data_t& d) {
+    d.seq = seq;
+    d.board_utime = board_utime;
+    d.sensors[0].raw_x = 100;
+    d.sensors[0].osr = osr;
+    d.sensors[0].dig_filt = dig_filt;
+    d.sensors[0].sample_utime = sample_utime;
+  });
 }
 
 // A sample's end of conversion must lie before its frame's close, by at most
