@@ -852,6 +852,8 @@ TEST_F(ServerE2E, LcmInputTakesRawFieldsFromLcmLogplayer) {
   const std::string err = server_stderr();
   EXPECT_NE(err.find("reading raw_field_t from LCM channel BALLCHAIN_RAW"), std::string::npos) << err;
   EXPECT_NE(err.find("stopped: frames_ok 300"), std::string::npos) << err;
+  // Ctrl-C interrupts LCM's wait: not a failure to report.
+  EXPECT_EQ(err.find("receiving failed"), std::string::npos) << err;
 }
 
 TEST_F(ServerE2E, LcmInputOnTheServersOwnOutputIsBadUsage) {
