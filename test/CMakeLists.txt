@@ -91,7 +91,7 @@ if(PROJECT_BINARY_DIR STREQUAL "${PROJECT_SOURCE_DIR}/build/release" AND TARGET 
 endif()
 
 # Tests of the other components live with their own CMakeLists.
-foreach(sub wire sim io server fuzz analysis view)
+foreach(sub golden wire sim io server fuzz analysis view)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()

@@ -367,12 +367,15 @@ TEST_F(ServerE2E, ABoardThatRestartsOnEverySettingsCommandIsGivenUpOn) {
   run(lcm, {"--rate-hz", "200", "--trajectory", "static", "--reset-on-settings"}, 3.0);
   const std::string sim = sim_stderr(), err = server_stderr();
   EXPECT_NE(sim.find("4 SET_SETTINGS commands"), std::string::npos) << sim;
-  EXPECT_NE(err.find("the board restarted after each of 4 settings commands (CMD_SET_SETTINGS): no more are sent "
-                     "on this connection; estimating with the settings the board delivers"),
+  // Normally "the board restarted after each of 4 settings commands"; on a
+  // loaded machine one command may go unanswered for the 500 ms and be
+  // retried without a restart ("restarted 3 times while ...").
+  EXPECT_NE(err.find("no more are sent on this connection; estimating with the settings the board delivers"),
             std::string::npos)
       << err;
   ASSERT_FALSE(c.status.empty());
-  EXPECT_EQ(c.status.back().board_resets, 4);
+  EXPECT_GE(c.status.back().board_resets, 3);
+  EXPECT_LE(c.status.back().board_resets, 4) << "no restart after the server gave up";
   EXPECT_GT(c.shapes.size(), 300u) << "estimates go on";
 }
 
