@@ -316,7 +316,8 @@ class Board {
   void queue(const std::uint8_t* bytes, std::size_t n);
   std::uint32_t board_utime(std::int64_t now_ns) const {
     if (freeze_ns_ > 0) now_ns = std::min(now_ns, freeze_ns_);
-    return static_cast<std::uint32_t>((now_ns - board_start_ns_) / 1000);
+    // (A frame due just before a restart is stamped at the restart.)
+    return static_cast<std::uint32_t>(std::max<std::int64_t>(0, now_ns - board_start_ns_) / 1000);
   }
   void restart(std::int64_t now_ns);
   void send(std::uint8_t type, std::size_t payload_length);
@@ -589,7 +590,11 @@ bool Board::run(Pty& pty) {
     }
     read_commands(pty.master, now_ns);
     if (now_ns >= next_ns_) {
-      send_frame(now_ns, t_s);
+      // Stamped (board clock, truth) when it was due, not when a loaded host
+      // got to send it: a board's frames are a conversion period apart on its
+      // clock however late they reach the host (catching up, two frames sent
+      // microseconds apart would otherwise read as a stalled clock).
+      send_frame(next_ns_, (next_ns_ - start_ns) * 1e-9);
       next_ns_ += period_ns_;
       if (now_ns - next_ns_ > 100 * period_ns_ + 100000000) next_ns_ = now_ns;  // far behind: skip ahead
     }
