@@ -52,9 +52,13 @@ function check(ok, what) {
   if (!ok) failures += 1;
 }
 
-// A child (under `nice -n NICE` when NICE is not 0) with its stdout and stderr collected.
+// A child (under `nice -n NICE` when NICE is not 0) with its stdout and
+// stderr collected. Under setpriv --pdeathsig: a test killed by its runner
+// (a timeout, Ctrl-C on ctest) takes its sim, server and view along instead
+// of leaving them to load the machine for the tests after it.
 function start(name, exe, argv, nice = 0) {
-  const child = spawn(nice ? 'nice' : exe, nice ? ['-n', `${nice}`, exe, ...argv] : argv, { stdio: ['ignore', 'pipe', 'pipe'] });
+  const command = nice ? ['nice', '-n', `${nice}`, exe, ...argv] : [exe, ...argv];
+  const child = spawn('setpriv', ['--pdeathsig', 'TERM', '--', ...command], { stdio: ['ignore', 'pipe', 'pipe'] });
   const p = { name, child, stdout: '', stderr: '', exited: new Promise((r) => child.on('exit', (code) => r(code))) };
   child.stdout.on('data', (d) => { p.stdout += d; });
   child.stderr.on('data', (d) => { p.stderr += d; });
