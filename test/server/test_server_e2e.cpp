@@ -836,7 +836,11 @@ TEST_F(ServerE2E, LcmInputTakesRawFieldsFromLcmLogplayer) {
   ::lcm::LCM lcm(url_);
   ASSERT_TRUE(lcm.good());
   Collector c(lcm, prefix_);
-  auto server = start_server_with({"--lcm-input", "BALLCHAIN_RAW", "--status-period-s", "0.2"});
+  // Every frame of the log is checked: a scheduling hiccup of the loaded
+  // test machine must not make the worker skip one as stale (the backlog
+  // rule is tested with the serial input).
+  auto server =
+      start_server_with({"--lcm-input", "BALLCHAIN_RAW", "--status-period-s", "0.2", "--max-backlog-us", "1000000"});
   ballchain::test::spin(lcm, 0.5);  // subscribed
   Process player({BALLCHAIN_LCM_LOGPLAYER, "--lcm-url=" + url_, log_path}, dir_ + "/player.err");
   const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(10);
