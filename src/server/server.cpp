@@ -331,8 +331,6 @@ class SettingsSync {
     }
   }
 
-  /// Gave up (this connection sends no more settings commands).
-  bool gave_up() const { return state_ == kGaveUp; }
 
  private:
   struct Wanted {

@@ -103,30 +103,38 @@ struct TipErrors {
   double rms_m = 0, max_m = 0, mean_nees = 0, mean_sigma_m = 0;
 };
 
+// The tip's error against the truth of the same frame, and its NEES under
+// the reported tip covariance (rank 2, two shape parameters: pseudo-inverse).
+void tip_error_and_nees(const ballchain::shape_t& m, const ballchain::shape_t& truth, Eigen::Vector3d* d,
+                        double* nees) {
+  *d = Eigen::Vector3d(m.tip_m[0] - truth.tip_m[0], m.tip_m[1] - truth.tip_m[1], m.tip_m[2] - truth.tip_m[2]);
+  Eigen::Matrix3d cov;
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 3; ++k) cov(r, k) = m.tip_cov_m2[r][k];
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  *nees = 0;
+  for (int i = 0; i < 3; ++i) {
+    const double lambda = eig.eigenvalues()[i];
+    const double proj = eig.eigenvectors().col(i).dot(*d);
+    if (lambda > 1e-6 * eig.eigenvalues().maxCoeff()) *nees += proj * proj / lambda;
+  }
+}
+
 TipErrors tip_errors(const Collector& c, const std::vector<Collector::Received>& shapes) {
   TipErrors e;
   for (const auto& s : shapes) {
     auto it = c.truth.find(s.msg.seq);
     if (it == c.truth.end()) continue;
-    const Eigen::Vector3d d(s.msg.tip_m[0] - it->second.tip_m[0], s.msg.tip_m[1] - it->second.tip_m[1],
-                            s.msg.tip_m[2] - it->second.tip_m[2]);
-    Eigen::Matrix3d cov;
-    for (int r = 0; r < 3; ++r) {
-      for (int k = 0; k < 3; ++k) cov(r, k) = s.msg.tip_cov_m2[r][k];
-    }
-    // The tip covariance has rank 2 (two shape parameters): pseudo-inverse.
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+    Eigen::Vector3d d;
     double nees = 0;
-    for (int i = 0; i < 3; ++i) {
-      const double lambda = eig.eigenvalues()[i];
-      const double proj = eig.eigenvectors().col(i).dot(d);
-      if (lambda > 1e-6 * eig.eigenvalues().maxCoeff()) nees += proj * proj / lambda;
-    }
+    tip_error_and_nees(s.msg, it->second, &d, &nees);
+    const double trace = s.msg.tip_cov_m2[0][0] + s.msg.tip_cov_m2[1][1] + s.msg.tip_cov_m2[2][2];
     ++e.matched;
     e.rms_m += d.squaredNorm();
     e.max_m = std::max(e.max_m, d.norm());
     e.mean_nees += nees;
-    e.mean_sigma_m += std::sqrt(cov.trace());
+    e.mean_sigma_m += std::sqrt(trace);
   }
   if (e.matched > 0) {
     e.rms_m = std::sqrt(e.rms_m / e.matched);
@@ -456,9 +464,10 @@ TEST_F(ServerE2E, AFrozenBoardClockIsATimeFaultAndTheEstimatesStayHonest) {
     ++late;
     if (m.status != 0) continue;
     ++converged;
-    const std::vector<Collector::Received> one = {c.shapes[i]};
-    const TipErrors e = tip_errors(c, one);
-    if (e.mean_nees > 3 * 3 * 2) ++beyond_3_sigma;  // NEES of 2 dof beyond 3 sigma's worth
+    Eigen::Vector3d d;
+    double nees = 0;
+    tip_error_and_nees(m, truth->second, &d, &nees);
+    if (nees > 3 * 3 * 2) ++beyond_3_sigma;  // NEES of 2 dof beyond 3 sigma's worth
   }
   ASSERT_GT(late, 300);
   EXPECT_LE(beyond_3_sigma, 0.05 * converged) << beyond_3_sigma << " of " << converged << " converged frames";
