@@ -20,7 +20,7 @@
 namespace {
 
 using ballchain::kPi;
-using Estimator = ballchain::ShapeEstimator<12>;
+using Estimator = ballchain::CcShapeEstimator<12>;
 using Channels = Estimator::Channels;
 
 ballchain::Setup paper_setup() { return ballchain::load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml"); }
@@ -29,7 +29,7 @@ ballchain::Setup paper_setup() { return ballchain::load_setup(BALLCHAIN_CALIB_DI
 // 4 s, with 1 uT white noise per channel (the MLX90393's order of noise).
 const std::vector<Channels>& trajectory_samples() {
   static const std::vector<Channels> samples = [] {
-    const ballchain::FieldModel model(rig_model(paper_setup()));
+    const ballchain::CcFieldModel model(rig_model(paper_setup()));
     std::mt19937 rng(1);
     std::normal_distribution<double> noise(0.0, 1e-6);
     std::vector<Channels> out;
@@ -114,7 +114,7 @@ BENCHMARK(BM_ColdStart);
 // with the analytic Jacobian.
 class FieldCost : public ceres::SizedCostFunction<12, 2> {
  public:
-  FieldCost(const ballchain::FieldModel& model, const Channels& q_meas) : model_(model), q_meas_(q_meas) {}
+  FieldCost(const ballchain::CcFieldModel& model, const Channels& q_meas) : model_(model), q_meas_(q_meas) {}
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
     const Eigen::Vector2d gamma(parameters[0][0], parameters[0][1]);
     Eigen::Map<Channels> r(residuals);
@@ -131,12 +131,12 @@ class FieldCost : public ceres::SizedCostFunction<12, 2> {
   }
 
  private:
-  const ballchain::FieldModel& model_;
+  const ballchain::CcFieldModel& model_;
   Channels q_meas_;
 };
 
 void BM_CeresProblemWarmStart(benchmark::State& state) {
-  const ballchain::FieldModel model(rig_model(paper_setup()));
+  const ballchain::CcFieldModel model(rig_model(paper_setup()));
   const auto& samples = trajectory_samples();
   Estimator reference(rig_model(paper_setup()));
   ceres::Solver::Options options;
@@ -144,7 +144,7 @@ void BM_CeresProblemWarmStart(benchmark::State& state) {
   options.logging_type = ceres::SILENT;
   options.minimizer_progress_to_stdout = false;
   std::size_t i = 0;
-  Eigen::Vector2d gamma = reference.estimate(samples[0]).gamma;
+  Eigen::Vector2d gamma = reference.estimate(samples[0]).params;
   for (auto _ : state) {
     ceres::Problem problem;
     problem.AddResidualBlock(new FieldCost(model, samples[i]), nullptr, gamma.data());

@@ -10,8 +10,8 @@
 
 namespace {
 
-const ballchain::FieldModel& paper_model() {
-  static const ballchain::FieldModel model(ballchain::rig_model(ballchain::load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml")));
+const ballchain::CcFieldModel& paper_model() {
+  static const ballchain::CcFieldModel model(ballchain::rig_model(ballchain::load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml")));
   return model;
 }
 

@@ -22,7 +22,7 @@
 namespace {
 
 using ballchain::kPi;
-using Filter = ballchain::ShapeFilter<12>;
+using Filter = ballchain::CcShapeFilter<12>;
 using Channels = Filter::Channels;
 
 ballchain::Setup paper_setup() { return ballchain::load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml"); }
@@ -36,7 +36,7 @@ struct Recording {
 // 1 s hold in the middle; datasheet noise per axis.
 const Recording& recording() {
   static const Recording rec = [] {
-    const ballchain::FieldModel model(rig_model(paper_setup()));
+    const ballchain::CcFieldModel model(rig_model(paper_setup()));
     const ballchain::SensorNoise noise = ballchain::default_sensor_noise_T();
     std::mt19937 rng(1);
     std::normal_distribution<double> unit(0.0, 1.0);
@@ -117,7 +117,7 @@ void BM_FilterAndSmoothRecording(benchmark::State& state) {
   const ballchain::Setup setup = paper_setup();
   const Recording& rec = recording();
   for (auto _ : state) {
-    const std::vector<ballchain::FilterEstimate> s = ballchain::filter_and_smooth<12>(rig_model(setup), rec.q_T, rec.t_s);
+    const std::vector<ballchain::FilterEstimate> s = ballchain::filter_and_smooth<ballchain::ConstantCurvature, 12>(rig_model(setup), rec.q_T, rec.t_s);
     benchmark::DoNotOptimize(s.back().shape.tip_m);
   }
   state.counters["frames"] = static_cast<double>(rec.q_T.size());

@@ -1,7 +1,7 @@
 // SPDX-License-Identifier: BSD-3-Clause
 #pragma once
 // ChainFieldSource: the field each simulated sensor sees, from ballchain's
-// forward model (FieldModel) along a trajectory, plus a constant background
+// forward model (CcFieldModel) along a trajectory, plus a constant background
 // (Earth) field. Trajectories: static (phi, psi) and sweep (sweep_gamma:
 // ballchain_sim's sweep, psi 0 -> 150 deg -> 0 per sweep_period_s while phi
 // turns 360 deg per 3 sweep periods).
@@ -56,7 +56,7 @@ class ChainFieldSource {
   int num_sensors() const { return model_.num_sensors(); }
 
  private:
-  FieldModel model_;
+  CcFieldModel model_;
   Trajectory trajectory_;
   Eigen::Vector3d background_T_;
 };

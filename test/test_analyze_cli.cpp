@@ -36,7 +36,7 @@ TEST(AnalyzeCli, FieldPrintsDesignJson) {
   const Eigen::Vector2d gamma = gamma_from_phi_psi(kPi / 6, kPi / 2);
   EXPECT_NEAR(j["gamma"][0].get<double>(), gamma.x(), 1e-15);
   EXPECT_NEAR(j["gamma"][1].get<double>(), gamma.y(), 1e-15);
-  const FieldModel model(rig_model(load_setup(kConfigI)));
+  const CcFieldModel model(rig_model(load_setup(kConfigI)));
   Eigen::MatrixX2d J;
   const Eigen::VectorXd q = model.field_T(gamma, &J);
   for (int s = 0; s < 4; ++s) {
@@ -81,7 +81,7 @@ TEST(AnalyzeCli, BadUsageIsOneLineAndExitTwo) {
 // A labelled CSV from the forward model: estimate recovers each row's tip.
 TEST(AnalyzeCli, EstimateReadsTheFieldCsv) {
   const ballchain::Setup setup = load_setup(kConfigI);
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   std::vector<FieldSample> samples;
   for (int k = 0; k <= 6; ++k) {
     const double phi = 90.0 * (k % 3), psi = 30.0 * k;
@@ -106,6 +106,13 @@ TEST(AnalyzeCli, EstimateReadsTheFieldCsv) {
         EXPECT_FALSE(j["lost_track_recovered"].get<bool>());
       }
       for (const char* key : {"gamma", "phi_deg", "psi_deg", "tip_m", "cost", "iterations"}) EXPECT_TRUE(j.contains(key));
+      // The model and its parameters: CC's params are gamma.
+      EXPECT_EQ(j["model"], "constant_curvature");
+      EXPECT_EQ(j["param_names"], nlohmann::json::parse(R"(["gamma_x", "gamma_y"])"));
+      ASSERT_EQ(j["params"].size(), 2u);
+      EXPECT_EQ(j["params"][0].get<double>(), j["gamma"][0].get<double>());
+      EXPECT_EQ(j["params"][1].get<double>(), j["gamma"][1].get<double>());
+      ASSERT_EQ(j["params_std"].size(), 2u);
       if (row < 7) {
         EXPECT_LT(j["tip_error_m"].get<double>(), 1e-6) << line;
         if (row > 0) {

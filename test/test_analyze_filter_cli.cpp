@@ -39,7 +39,7 @@ Eigen::Vector2d truth_gamma(double t) { return gamma_from_phi_psi(0.3 + kPhiRate
 // t_s; the rows' t_s advance by time_step_s (the true frame period by default).
 std::string write_sweep(const std::string& name, bool with_time, double time_step_s = 1.0 / kRateHz) {
   const Setup setup = load_setup(kConfigI);
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SensorNoise noise = default_sensor_noise_T();
   std::mt19937 rng(7);
   std::normal_distribution<double> n01(0.0, 1.0);

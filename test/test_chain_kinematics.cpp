@@ -19,7 +19,7 @@ ballchain::Setup paper_config(const char* name) { return load_setup(std::string(
 TEST(ChainKinematics, StraightChainTipIsLengthAlongBaseAxis) {
   for (const char* file : {"paper_config_I.yaml", "paper_config_II.yaml"}) {
     const ballchain::Setup setup = paper_config(file);
-    const FieldModel model(rig_model(setup));
+    const CcFieldModel model(rig_model(setup));
     const Eigen::Vector3d z_B = setup.world_T_base.linear().col(2);
     const Eigen::Vector3d expected = setup.world_T_base.translation() + 10 * 0.00635 * z_B;
     EXPECT_LT((model.tip_m(Eigen::Vector2d::Zero()) - expected).norm(), 1e-15) << file;
@@ -35,7 +35,7 @@ TEST(ChainKinematics, StraightChainTipIsLengthAlongBaseAxis) {
 // opposite ends of a diameter.
 TEST(ChainKinematics, HalfCircleAtPsi180MatchesChordGeometry) {
   const ballchain::Setup setup = paper_config("paper_config_I.yaml");
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const int n = 10;
   const double d = 0.00635;
   const double radius = d / (2.0 * std::sin(kPi / (2.0 * n)));

@@ -19,13 +19,13 @@ using ballchain::testing::AllocationCounter;
 
 template <int N>
 void run_without_heap(const ballchain::Setup& setup) {
-  ShapeEstimator<N> estimator(rig_model(setup));
-  const FieldModel& model = estimator.model();
+  CcShapeEstimator<N> estimator(rig_model(setup));
+  const CcFieldModel& model = estimator.model();
   // A sweep out to psi = 180 deg (boundary solves), a jump back (lost track,
   // cold start inside track()), and a NaN channel.
-  std::vector<typename ShapeEstimator<N>::Channels> samples;
+  std::vector<typename CcShapeEstimator<N>::Channels> samples;
   for (int i = 0; i < 50; ++i) {
-    typename ShapeEstimator<N>::Channels q(12);
+    typename CcShapeEstimator<N>::Channels q(12);
     const double psi = i < 40 ? std::min(kPi, 0.085 * i) : 2.6;
     const double phi = i < 40 ? 0.05 * i : 0.3 + kPi;  // then the other side
     model.evaluate(gamma_from_phi_psi(phi, psi), q);
@@ -43,7 +43,7 @@ void run_without_heap(const ballchain::Setup& setup) {
       converged += e.status == EstimateStatus::kConverged;
       recovered += e.lost_track_recovered;
       cold_starts += e.cold_start;
-      on_boundary += e.psi_rad > kPi - 1e-12;
+      on_boundary += psi_from_gamma(e.params) > kPi - 1e-12;
     }
     track_allocations = counter.count();
   }

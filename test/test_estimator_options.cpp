@@ -60,7 +60,7 @@ TEST(EstimatorOptions, LoaderAndEstimatorApplyTheSameRule) {
     EXPECT_EQ(std::string(e.what()), "rig.yaml: " + why);
   }
   try {
-    ShapeEstimator<> estimator(rig_model(setup));
+    CcShapeEstimator<> estimator(rig_model(setup));
     FAIL() << "the estimator accepted grid_rings 0";
   } catch (const std::invalid_argument& e) {
     EXPECT_EQ(std::string(e.what()), why);

@@ -112,6 +112,22 @@ TEST(FieldCsv, ATimeColumnIsReadWrittenAndMustIncrease) {
   expect_csv_error("t_s,phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T\n,,,0,0,0\n", "line 2: column t_s: not a number: ''");
 }
 
+TEST(FieldCsv, TheLabelColumnsAreOptional) {
+  // A file of t_s and the sensors' columns only (any model's recording).
+  const std::string path = write_text("unlabelled.csv", "t_s,s0_x_T,s0_y_T,s0_z_T\n0.5,1e-6,2e-6,3e-6\n0.6,4e-6,5e-6,6e-6\n");
+  const std::vector<FieldSample> read = read_field_csv(path, 1);
+  ASSERT_EQ(read.size(), 2u);
+  EXPECT_EQ(*read[1].t_s, 0.6);
+  EXPECT_FALSE(read[0].labelled());
+  EXPECT_EQ(read[1].field_T[0], 4e-6);
+  EXPECT_EQ(read[1].field_T[2], 6e-6);
+  const std::vector<FieldSample> bare = read_field_csv(write_text("bare.csv", "s0_x_T,s0_y_T,s0_z_T\n1e-6,2e-6,3e-6\n"), 1);
+  ASSERT_EQ(bare.size(), 1u);
+  EXPECT_FALSE(bare[0].t_s.has_value());
+  EXPECT_EQ(bare[0].field_T[1], 2e-6);
+  expect_csv_error("t_s,s0_x_T,s0_y_T,s0_z_T\n0.5,,1,2\n", "line 2: column s0_x_T: not a number: ''");
+}
+
 TEST(FieldCsv, BadLinesNameFileAndLine) {
   const std::string header = "phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T\n";
   expect_csv_error(header + "0,0,1,2,3\n0,0,1,2\n", "line 3: expected 5 columns, got 4");
@@ -120,7 +136,7 @@ TEST(FieldCsv, BadLinesNameFileAndLine) {
   expect_csv_error(header + "0,,1,2,3\n", "line 2: give both phi_deg and psi_deg, or neither");
   expect_csv_error(header + "0,0,1,,3\n", "line 2: column s0_y_T: not a number: ''");
   expect_csv_error("phi_deg,psi_deg,s1_x_T,s0_y_T,s0_z_T\n",
-                   "line 1: header does not match the setup's 1 sensors: expected 'phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T' (optionally with a first column t_s)");
+                   "line 1: header does not match the setup's 1 sensors: expected 'phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T' (optionally with a first column t_s, and without phi_deg,psi_deg)");
   expect_csv_error("", "no header line (expected 'phi_deg,psi_deg,s0_x_T,s0_y_T,s0_z_T')");
   EXPECT_THROW(read_field_csv("/no/such/file.csv", 1), FieldCsvError);
 }

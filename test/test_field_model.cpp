@@ -59,7 +59,7 @@ class FieldModelTest : public ::testing::TestWithParam<int> {
 
 TEST_P(FieldModelTest, FieldIsTheSumOfBallDipolesInSensorFrames) {
   const ballchain::Setup s = setup();
-  const FieldModel model(rig_model(s));
+  const CcFieldModel model(rig_model(s));
   for (const Eigen::Vector2d& gamma : test_gammas()) {
     const Eigen::VectorXd q = model.field_T(gamma);
     const Eigen::Matrix3Xd balls = model.ball_positions_m(gamma);
@@ -79,7 +79,7 @@ TEST_P(FieldModelTest, FieldIsTheSumOfBallDipolesInSensorFrames) {
 }
 
 TEST_P(FieldModelTest, JacobianMatchesJetAutodiff) {
-  const FieldModel model(rig_model(setup()));
+  const CcFieldModel model(rig_model(setup()));
   using Jet = ceres::Jet<double, 2>;
   for (const Eigen::Vector2d& gamma : test_gammas()) {
     Eigen::MatrixX2d J;
@@ -95,7 +95,7 @@ TEST_P(FieldModelTest, JacobianMatchesJetAutodiff) {
 }
 
 TEST_P(FieldModelTest, JacobianMatchesCentralDifferences) {
-  const FieldModel model(rig_model(setup()));
+  const CcFieldModel model(rig_model(setup()));
   const double h = 1e-6;
   for (const Eigen::Vector2d& gamma : test_gammas()) {
     Eigen::MatrixX2d J;
@@ -110,7 +110,7 @@ TEST_P(FieldModelTest, JacobianMatchesCentralDifferences) {
 }
 
 TEST_P(FieldModelTest, FixedSizeAndDynamicEvaluationsAgree) {
-  const FieldModel model(rig_model(setup()));
+  const CcFieldModel model(rig_model(setup()));
   const Eigen::Vector2d gamma(0.4, -1.1);
   Eigen::Matrix<double, 12, 1> q_fixed;
   Eigen::Matrix<double, 12, 2> J_fixed;
@@ -122,7 +122,7 @@ TEST_P(FieldModelTest, FixedSizeAndDynamicEvaluationsAgree) {
 }
 
 TEST_P(FieldModelTest, TipJacobianMatchesCentralDifferences) {
-  const FieldModel model(rig_model(setup()));
+  const CcFieldModel model(rig_model(setup()));
   for (const Eigen::Vector2d& gamma : test_gammas()) {
     Eigen::Matrix<double, 3, 2> J;
     model.tip_m(gamma, &J);
@@ -144,7 +144,7 @@ TEST(FieldModel, MagnitudeOfThePaperSetup) {
   // Straight chain of Config I: the field at the sensors is a few hundred uT
   // (the nearest ball is 86.5 mm up, 40.5 mm aside), well inside the
   // MLX90393's range. A sanity check of units, not of the formula.
-  const FieldModel model(rig_model(paper_config("paper_config_I.yaml")));
+  const CcFieldModel model(rig_model(paper_config("paper_config_I.yaml")));
   const Eigen::VectorXd q = model.field_T(Eigen::Vector2d::Zero());
   EXPECT_GT(q.cwiseAbs().maxCoeff(), 50e-6);
   EXPECT_LT(q.cwiseAbs().maxCoeff(), 5e-3);

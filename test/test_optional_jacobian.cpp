@@ -15,7 +15,7 @@
 namespace ballchain {
 namespace {
 
-FieldModel config_i() { return FieldModel(rig_model(load_setup(calib_file("paper_config_I.yaml")))); }
+CcFieldModel config_i() { return CcFieldModel(rig_model(load_setup(calib_file("paper_config_I.yaml")))); }
 
 TEST(OptionalJacobian, NoneMeansNotWanted) {
   using J32 = OptionalJacobian<3, 2>;
@@ -29,7 +29,7 @@ TEST(OptionalJacobian, NoneMeansNotWanted) {
 }
 
 TEST(OptionalJacobian, EveryStorageGetsTheSameJacobian) {
-  const FieldModel model = config_i();
+  const CcFieldModel model = config_i();
   const Eigen::Vector2d gamma(0.4, -0.7);
   Eigen::MatrixX2d J_dynamic;  // resized
   const Eigen::VectorXd q = model.field_T(gamma, J_dynamic);
@@ -46,7 +46,7 @@ TEST(OptionalJacobian, EveryStorageGetsTheSameJacobian) {
 }
 
 TEST(OptionalJacobian, AWrongSizeIsAnErrorNotAnOverrun) {
-  const FieldModel model = config_i();
+  const CcFieldModel model = config_i();
   const Eigen::Vector2d gamma(0.4, -0.7);
   Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::ColMajor, 9, 2> too_small;  // fixed capacity 9 < 12
   Eigen::Matrix<double, 12, 1> q;

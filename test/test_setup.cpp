@@ -4,6 +4,7 @@
 
 #include "ballchain/atomic_file.hpp"
 #include "ballchain/dipole.hpp"
+#include "ballchain/any_estimator.hpp"
 #include "ballchain/setup.hpp"
 
 #include <sys/stat.h>
@@ -140,6 +141,27 @@ TEST(SetupFile, PhysicalInvariants) {
                "longer than 32 characters");
   expect_error(replace(kValid, "0x0D", "0x0C"), "sensors[1].i2c_address", "duplicate");
   expect_error(replace(kValid, "0x0D", "200"), "sensors[1].i2c_address", "7-bit");
+}
+
+TEST(SetupFile, TheShapeModelBlockIsOptionalAndChecked) {
+  // Absent: constant curvature, what every older file means.
+  EXPECT_EQ(parse_setup(kValid, "src.yaml").shape_model.type, "constant_curvature");
+  const ballchain::Setup s = parse_setup(kValid + "shape_model: {type: constant_curvature}\n", "src.yaml");
+  EXPECT_EQ(s.shape_model.type, "constant_curvature");
+  EXPECT_EQ(ballchain::rig_model(s).shape_model.type, "constant_curvature");
+  expect_error(kValid + "shape_model: {type: two_sections}\n", "shape_model.type",
+               "unknown model 'two_sections' \\(known: constant_curvature\\)");
+  expect_error(kValid + "shape_model: {kind: constant_curvature}\n", "shape_model.kind", "unknown key \\(allowed: type\\)");
+  expect_error(kValid + "shape_model: {}\n", "shape_model.type", "missing");
+  // An unknown model built in code is refused where the estimator is built.
+  ballchain::RigModel rig = ballchain::rig_model(s);
+  rig.shape_model.type = "two_sections";
+  try {
+    ballchain::AnyShapeEstimator estimator(rig);
+    ADD_FAILURE() << "no error for an unknown model";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "shape_model.type: unknown model 'two_sections' (known: constant_curvature)");
+  }
 }
 
 TEST(SetupFile, EstimatorOptionsAndRegionGains) {

@@ -26,21 +26,21 @@ Eigen::MatrixX2d datasheet_weighted(Eigen::MatrixX2d J) {
   return J;
 }
 
-using Estimator = ShapeEstimator<12>;
+using Estimator = CcShapeEstimator<12>;
 using Channels = Estimator::Channels;
 
 ballchain::Setup paper(const char* name) { return load_setup(std::string(BALLCHAIN_CALIB_DIR "/") + name); }
 
-Channels field(const FieldModel& model, const Eigen::Vector2d& gamma) {
+Channels field(const CcFieldModel& model, const Eigen::Vector2d& gamma) {
   Channels q;
   model.evaluate(gamma, q);
   return q;
 }
 
 void expect_all_finite(const ShapeEstimate& e) {
-  EXPECT_TRUE(e.gamma.allFinite() && e.tip_m.allFinite() && e.ball_m.allFinite() && e.gamma_cov.allFinite() &&
+  EXPECT_TRUE(e.params.allFinite() && e.tip_m.allFinite() && e.ball_m.allFinite() && e.params_cov.allFinite() &&
               e.tip_cov_m2.allFinite() && std::isfinite(e.cost) && std::isfinite(e.chi) &&
-              std::isfinite(e.phi_rad) && std::isfinite(e.psi_rad) && std::isfinite(e.noise_T));
+              std::isfinite(phi_from_gamma(e.params)) && std::isfinite(psi_from_gamma(e.params)) && std::isfinite(e.noise_T));
 }
 
 class ColdStart : public ::testing::TestWithParam<const char*> {};
@@ -48,7 +48,7 @@ class ColdStart : public ::testing::TestWithParam<const char*> {};
 TEST_P(ColdStart, RecoversTheTipOverTheWholeWorkspace) {
   const ballchain::Setup setup = paper(GetParam());
   Estimator estimator(rig_model(setup));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   int total = 0, ambiguous = 0;
   std::vector<std::string> misses;
   for (int psi_deg = 0; psi_deg <= 180; psi_deg += 4) {
@@ -84,7 +84,7 @@ Eigen::Vector2d trajectory(int i, int n) {
 
 TEST(Track, FollowsASmoothTrajectoryExactly) {
   Estimator estimator(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   const int n = 5000;
   double worst_m = 0.0;
   int max_iterations = 0;
@@ -104,7 +104,7 @@ TEST(Track, ErrorsAgreeWithTheReportedCovariance) {
   ballchain::Setup setup = paper("paper_config_I.yaml");
   setup.estimator.noise_T = 1e-6;
   Estimator estimator(rig_model(setup));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   std::mt19937 rng(42);
   std::normal_distribution<double> noise(0.0, 1e-6);
   const int n = 4000;
@@ -117,8 +117,8 @@ TEST(Track, ErrorsAgreeWithTheReportedCovariance) {
     const ShapeEstimate e = estimator.track(q);
     ASSERT_NE(e.status, EstimateStatus::kInvalidInput);
     ASSERT_FALSE(e.lost_track_recovered) << "frame " << i;
-    const Eigen::Vector2d dg = e.gamma - gamma;
-    sum_gamma += dg.dot(e.gamma_cov.ldlt().solve(dg)) / 2.0;
+    const Eigen::Vector2d dg = e.params - gamma;
+    sum_gamma += dg.dot(e.params_cov.ldlt().solve(dg)) / 2.0;
     // The tip covariance is rank 2 (a 2-parameter shape): project onto its range.
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(e.tip_cov_m2);
     const Eigen::Vector3d dt = e.tip_m - model.tip_m(gamma);
@@ -138,7 +138,7 @@ TEST(Track, ErrorsAgreeWithTheReportedCovariance) {
 
 TEST(Track, RecoversFromAJumpWithinOneFrame) {
   Estimator estimator(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   const Eigen::Vector2d before = gamma_from_phi_psi(0.3, 0.6);
   const Eigen::Vector2d after = gamma_from_phi_psi(0.3 + kPi, 2.6);  // the other side, bent far
   for (int i = 0; i < 20; ++i) ASSERT_EQ(estimator.track(field(model, before)).status, EstimateStatus::kConverged);
@@ -156,29 +156,29 @@ TEST(Track, RecoversFromAJumpWithinOneFrame) {
 
 TEST(Estimate, RespectsTheBendLimit) {
   Estimator estimator(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   // Exactly at psi = 180 deg: recovered on the boundary.
   const Eigen::Vector2d at_limit = gamma_from_phi_psi(1.0, kPi);
   const ShapeEstimate e = estimator.estimate(field(model, at_limit));
-  EXPECT_LE(e.gamma.norm(), kPi);
+  EXPECT_LE(e.params.norm(), kPi);
   EXPECT_LT((e.tip_m - model.tip_m(at_limit)).norm(), 1e-6);
   // Data from a shape the model allows but the robot cannot (psi = 200 deg):
   // the estimate stays on the boundary.
   for (double phi : {0.0, 2.0, -2.5}) {
     const ShapeEstimate beyond = estimator.estimate(field(model, gamma_from_phi_psi(phi, 200.0 * kRadPerDeg)));
-    EXPECT_LE(beyond.gamma.norm(), kPi * (1 + 1e-15));
-    EXPECT_LE(estimator.track(field(model, gamma_from_phi_psi(phi, 3.4))).gamma.norm(), kPi * (1 + 1e-15));
+    EXPECT_LE(beyond.params.norm(), kPi * (1 + 1e-15));
+    EXPECT_LE(estimator.track(field(model, gamma_from_phi_psi(phi, 3.4))).params.norm(), kPi * (1 + 1e-15));
   }
 }
 
 TEST(Estimate, ReportsCostIterationsChiAndBalls) {
   Estimator estimator(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.7, 1.1);
   const ShapeEstimate e = estimator.estimate(field(model, gamma));
   EXPECT_EQ(e.status, EstimateStatus::kConverged);
-  EXPECT_NEAR(e.phi_rad, 0.7, 1e-8);
-  EXPECT_NEAR(e.psi_rad, 1.1, 1e-8);
+  EXPECT_NEAR(phi_from_gamma(e.params), 0.7, 1e-8);
+  EXPECT_NEAR(psi_from_gamma(e.params), 1.1, 1e-8);
   EXPECT_LT(e.cost, 1e-12);
   EXPECT_GT(e.iterations, 0);
   EXPECT_EQ(e.channels_used, 12);
@@ -189,7 +189,7 @@ TEST(Estimate, ReportsCostIterationsChiAndBalls) {
   // 1/sigma of the datasheet noise at the default settings (3.04 uT x, y;
   // 4.63 uT z).
   Eigen::MatrixX2d J;
-  model.field_T(e.gamma, &J);
+  model.field_T(e.params, &J);
   Eigen::JacobiSVD<Eigen::MatrixX2d> svd(datasheet_weighted(J));
   EXPECT_NEAR(e.chi, svd.singularValues()[1] / svd.singularValues()[0], 1e-9);
   EXPECT_FALSE(e.ambiguous);
@@ -200,7 +200,7 @@ TEST(Estimate, ReportsCostIterationsChiAndBalls) {
 // in Config I, whose x_B = x_W) give identical measurements.
 TEST(Estimate, FlagsAGenuineAmbiguity) {
   Estimator estimator(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.3, 1.2);
   const Eigen::Vector2d mirror = gamma_from_phi_psi(kPi - 0.3, 1.2);
   Channels q = field(model, gamma);
@@ -212,7 +212,7 @@ TEST(Estimate, FlagsAGenuineAmbiguity) {
   const ShapeEstimate e = estimator.estimate(q);
   EXPECT_TRUE(e.ambiguous);
   const Eigen::Vector3d tip_a = model.tip_m(gamma), tip_b = model.tip_m(mirror);
-  const Eigen::Vector3d runner_up_tip = model.tip_m(e.runner_up_gamma);
+  const Eigen::Vector3d runner_up_tip = model.tip_m(e.runner_up_params);
   const bool found_both = ((e.tip_m - tip_a).norm() < 1e-6 && (runner_up_tip - tip_b).norm() < 1e-6) ||
                           ((e.tip_m - tip_b).norm() < 1e-6 && (runner_up_tip - tip_a).norm() < 1e-6);
   EXPECT_TRUE(found_both) << "estimate " << e.tip_m.transpose() << ", runner-up " << runner_up_tip.transpose();
@@ -222,7 +222,7 @@ TEST(Estimate, FlagsAGenuineAmbiguity) {
 
 TEST(BadInput, NonFiniteChannelsAreDroppedAndReported) {
   Estimator estimator(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(-1.0, 1.5);
   Channels q = field(model, gamma);
   q[4] = std::numeric_limits<double>::quiet_NaN();
@@ -241,7 +241,7 @@ TEST(BadInput, SaturatedChannelsAreDropped) {
   ballchain::Setup setup = paper("paper_config_I.yaml");
   setup.sensors[1].range_T = 50e-6;  // sensor 1 saturates on the strong axes
   Estimator estimator(rig_model(setup));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(kPi / 2, 0.8);
   const Channels q = field(model, gamma);
   const ShapeEstimate e = estimator.estimate(q);
@@ -254,7 +254,7 @@ TEST(BadInput, SaturatedChannelsAreDropped) {
 
 TEST(BadInput, TooFewChannelsIsInvalidInputAndKeepsTheTrack) {
   Estimator estimator(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.4, 0.9);
   ASSERT_EQ(estimator.track(field(model, gamma)).status, EstimateStatus::kConverged);
   Channels q = Channels::Constant(std::numeric_limits<double>::quiet_NaN());
@@ -264,7 +264,7 @@ TEST(BadInput, TooFewChannelsIsInvalidInputAndKeepsTheTrack) {
     const ShapeEstimate e = tracking ? estimator.track(q) : estimator.estimate(q);
     EXPECT_EQ(e.status, EstimateStatus::kInvalidInput);
     EXPECT_EQ(e.channels_used, 2);
-    EXPECT_LT((e.gamma - gamma).norm(), 1e-8);  // the previous estimate
+    EXPECT_LT((e.params - gamma).norm(), 1e-8);  // the previous estimate
     expect_all_finite(e);
   }
   EXPECT_EQ(estimator.track(field(model, gamma)).status, EstimateStatus::kConverged);
@@ -292,7 +292,7 @@ TEST(Algorithm1, RegionGainsReweightTheSolve) {
   region.gain[5] = 0.0;
   RegionGain far_away{gamma_from_phi_psi(-2.5, 3.0), Eigen::VectorXd::Constant(12, 1e6)};
   setup.region_gains = {far_away, region};
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   Channels q = field(model, gamma);
   q[5] += 30e-6;  // one channel off by 30 uT
   for (int passes : {0, 2}) {
@@ -326,7 +326,7 @@ ballchain::Setup with_uneven_region_gains(ballchain::Setup setup) {
 TEST(Algorithm1, ColdStartRanksMinimaUnderOneMetric) {
   Estimator estimator(rig_model(with_uneven_region_gains(paper("paper_config_I.yaml"))));
   Estimator uniform(rig_model(paper("paper_config_I.yaml")));
-  const FieldModel& model = estimator.model();
+  const CcFieldModel& model = estimator.model();
   std::mt19937 rng(9);
   std::normal_distribution<double> noise(0.0, 1e-6);
   double worst_m = 0.0;
@@ -351,7 +351,7 @@ TEST(Algorithm1, ColdStartRanksMinimaUnderOneMetric) {
       EXPECT_LT(error_m, 4.0 * uniform_error_m + 1e-3) << "phi " << phi_deg << " psi " << psi_deg;
       // The region gains were applied (Algorithm 1 ran): on noisy data a
       // different weighting moves the minimum off the uniform-gain one.
-      EXPECT_GT((noisy.gamma - plain.gamma).norm(), 1e-9)
+      EXPECT_GT((noisy.params - plain.params).norm(), 1e-9)
           << "phi " << phi_deg << " psi " << psi_deg << ": the uneven region gains changed nothing";
       worst_m = std::max(worst_m, error_m);
     }
@@ -363,7 +363,7 @@ TEST(Algorithm1, ReportsTheGainOfTheFinalSolve) {
   ballchain::Setup setup = with_uneven_region_gains(paper("paper_config_I.yaml"));
   setup.region_gains[3].gain[7] = 0.0;  // this region drops channel 7
   const Eigen::Vector2d gamma = setup.region_gains[3].gamma + Eigen::Vector2d(0.01, -0.02);
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   Eigen::MatrixX2d J;
   const Channels q = field(model, gamma);
   model.field_T(gamma, &J);
@@ -388,14 +388,14 @@ TEST(Algorithm1, ReportsTheGainOfTheFinalSolve) {
 TEST(Dynamic, DynamicSizeMatchesFixedSize) {
   const ballchain::Setup setup = paper("paper_config_II.yaml");
   Estimator fixed(rig_model(setup));
-  ShapeEstimator<> dynamic(rig_model(setup));
+  CcShapeEstimator<> dynamic(rig_model(setup));
   const Eigen::Vector2d gamma = gamma_from_phi_psi(-0.8, 2.2);
   const Channels q = field(fixed.model(), gamma);
   const ShapeEstimate a = fixed.estimate(q);
   const ShapeEstimate b = dynamic.estimate(Eigen::VectorXd(q));
-  EXPECT_LT((a.gamma - b.gamma).norm(), 1e-12);
+  EXPECT_LT((a.params - b.params).norm(), 1e-12);
   EXPECT_EQ(a.status, b.status);
-  EXPECT_THROW(ShapeEstimator<9>{rig_model(setup)}, std::invalid_argument);
+  EXPECT_THROW(CcShapeEstimator<9>{rig_model(setup)}, std::invalid_argument);
 }
 
 // ---------------------------------------------------------------------------
@@ -403,7 +403,7 @@ TEST(Dynamic, DynamicSizeMatchesFixedSize) {
 // say when the data do not fit the noise model.
 
 TEST(Honest, AWrongSizeVectorIsAnError) {
-  ShapeEstimator<> estimator(rig_model(paper("paper_config_I.yaml")));
+  CcShapeEstimator<> estimator(rig_model(paper("paper_config_I.yaml")));
   const Eigen::VectorXd short_q = Eigen::VectorXd::Constant(9, 1e-5), empty(0);
   EXPECT_THROW((void)estimator.track(short_q), std::invalid_argument);
   EXPECT_THROW((void)estimator.estimate(short_q), std::invalid_argument);
@@ -416,8 +416,8 @@ TEST(Honest, AnUnvalidatedRigIsRefused) {
   auto refused = [&](auto change) {
     RigModel rig = good;
     change(rig);
-    EXPECT_THROW(FieldModel{rig}, std::invalid_argument);
-    EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+    EXPECT_THROW(CcFieldModel{rig}, std::invalid_argument);
+    EXPECT_THROW(CcShapeEstimator<>{rig}, std::invalid_argument);
   };
   refused([](RigModel& r) {  // 200 balls: beyond the stack buffers
     r.chain.num_balls = 200;
@@ -437,13 +437,13 @@ TEST(Honest, AnUnvalidatedRigIsRefused) {
   refused([](RigModel& r) { r.sensors[1].world_p_sensor_m.y() = std::nan(""); });
   RigModel rig = good;
   rig.sensors[0].range_T = std::nan("");
-  EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+  EXPECT_THROW(CcShapeEstimator<>{rig}, std::invalid_argument);
   rig = good;
   rig.sensors[0].sigma_T.x() = 0.0;
-  EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+  EXPECT_THROW(CcShapeEstimator<>{rig}, std::invalid_argument);
   rig = good;
   rig.sensors.clear();
-  EXPECT_THROW(ShapeEstimator<>{rig}, std::invalid_argument);
+  EXPECT_THROW(CcShapeEstimator<>{rig}, std::invalid_argument);
 }
 
 TEST(Honest, NoChainIsNoSignal) {
@@ -531,7 +531,7 @@ TEST(Honest, OverflowingCovarianceIsUnknownNotANumber) {
   // the cost overflows too: chi stays a number, the estimate is not usable.
   RigModel rig = rig_model(paper("paper_config_I.yaml"));
   for (double& mu : rig.chain.moment_Am2) mu = 1e300;
-  ShapeEstimator<> strong(rig);
+  CcShapeEstimator<> strong(rig);
   const ShapeEstimate s = strong.estimate(Eigen::VectorXd(q));
   EXPECT_TRUE(std::isfinite(s.chi)) << s.chi;
   EXPECT_FALSE(s.usable()) << to_string(s.status);

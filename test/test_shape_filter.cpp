@@ -3,7 +3,7 @@
 // Config I, read at the MLX90393 datasheet's noise for the firmware's
 // setting (GAIN_SEL 7, OSR 0, DIG_FILT 2: 3.04 / 4.63 uT RMS, quantised to
 // the LSB) at the firmware's ~490 frames/s. References: the forward model
-// (FieldModel, tested against magpylib and autodiff) at the true shapes,
+// (CcFieldModel, tested against magpylib and autodiff) at the true shapes,
 // the per-frame estimator ShapeEstimator::track on the same frames, and the
 // datasheet's numbers typed in here (not read from sensor_noise.hpp).
 
@@ -26,7 +26,7 @@
 namespace ballchain {
 namespace {
 
-using Filter = ShapeFilter<12>;
+using Filter = CcShapeFilter<12>;
 using Channels = Filter::Channels;
 
 // The datasheet's figure at GAIN_SEL 7, OSR 0, DIG_FILT 2, and one LSB at
@@ -74,7 +74,7 @@ Eigen::Vector2d trajectory_gamma(const std::vector<Segment>& segments, double ph
 }
 
 // One reading of the array: the field plus the datasheet noise, quantised.
-Channels read(const FieldModel& model, const Eigen::Vector2d& gamma, std::mt19937_64& rng) {
+Channels read(const CcFieldModel& model, const Eigen::Vector2d& gamma, std::mt19937_64& rng) {
   std::normal_distribution<double> unit(0.0, 1.0);
   Channels q;
   model.evaluate(gamma, q);
@@ -86,7 +86,7 @@ Channels read(const FieldModel& model, const Eigen::Vector2d& gamma, std::mt1993
   return q;
 }
 
-SimRun simulate(const FieldModel& model, const std::vector<Segment>& segments, double phi0, double psi0,
+SimRun simulate(const CcFieldModel& model, const std::vector<Segment>& segments, double phi0, double psi0,
              std::uint64_t seed) {
   double total = 0.0;
   for (const Segment& s : segments) total += s.duration_s;
@@ -115,7 +115,7 @@ const std::vector<Segment>& hand_segments() {
       {0.35, -0.4, 1.95, Phase::kQuick}, {1.0, -0.4, 1.95, Phase::kHold}, {2.0, 0.5, 0.5, Phase::kSweep}};
   return segments;
 }
-SimRun hand_run(const FieldModel& model, std::uint64_t seed) { return simulate(model, hand_segments(), 0.0, 0.4, seed); }
+SimRun hand_run(const CcFieldModel& model, std::uint64_t seed) { return simulate(model, hand_segments(), 0.0, 0.4, seed); }
 
 struct Errors {
   double mean_m = 0.0, max_m = 0.0;
@@ -127,7 +127,7 @@ struct Errors {
   }
 };
 
-double tip_error(const FieldModel& model, const ShapeEstimate& e, const Eigen::Vector2d& truth) {
+double tip_error(const CcFieldModel& model, const ShapeEstimate& e, const Eigen::Vector2d& truth) {
   return (e.tip_m - model.tip_m(truth)).norm();
 }
 
@@ -140,10 +140,10 @@ struct RunResult {
 };
 
 RunResult run_all(const Setup& setup, const SimRun& run, const FilterOptions& options = FilterOptions()) {
-  ShapeEstimator<12> per_frame(rig_model(setup));
-  const FieldModel& model = per_frame.model();
+  CcShapeEstimator<12> per_frame(rig_model(setup));
+  const CcFieldModel& model = per_frame.model();
   std::vector<FilterEstimate> filtered;
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s, options, &filtered);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<ballchain::ConstantCurvature, 12>(rig_model(setup), run.q_T, run.t_s, options, &filtered);
   RunResult r;
   int nees_n = 0;
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
@@ -161,15 +161,15 @@ RunResult run_all(const Setup& setup, const SimRun& run, const FilterOptions& op
     }
     if (k >= 50) {  // past the start-up transient
       Eigen::Vector4d d;
-      d << filtered[k].shape.gamma - run.gamma[k], filtered[k].gamma_rate - run.rate[k];
+      d << filtered[k].shape.params - run.gamma[k], filtered[k].params_rate - run.rate[k];
       const Eigen::Vector2d dg = d.head<2>();
-      const double nees_g = dg.dot(filtered[k].shape.gamma_cov.ldlt().solve(dg));
+      const double nees_g = dg.dot(filtered[k].shape.params_cov.ldlt().solve(dg));
       r.nees_gamma += nees_g;
       r.nees_gamma_phase[static_cast<int>(run.phase[k])] += nees_g;
       ++r.nees_phase_n[static_cast<int>(run.phase[k])];
       r.nees_state += d.dot(filtered[k].state_cov.ldlt().solve(d));
-      const Eigen::Vector2d ds = smoothed[k].shape.gamma - run.gamma[k];
-      r.nees_smoothed_gamma += ds.dot(smoothed[k].shape.gamma_cov.ldlt().solve(ds));
+      const Eigen::Vector2d ds = smoothed[k].shape.params - run.gamma[k];
+      r.nees_smoothed_gamma += ds.dot(smoothed[k].shape.params_cov.ldlt().solve(ds));
       ++nees_n;
     }
   }
@@ -264,7 +264,7 @@ TEST(ChiSquare, QuantilesMatchTheTables) {
 
 TEST(Filter, HandRunBeatsThePerFrameNoiseFloor) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const double L = model.chain_length_m();
   for (std::uint64_t seed : {1u, 2u, 3u}) {
     const SimRun run = hand_run(model, seed);
@@ -297,7 +297,7 @@ TEST(Filter, HandRunBeatsThePerFrameNoiseFloor) {
 // covariance is neither optimistic nor pessimistic by more than 2x.
 TEST(Filter, NeesWithinHalfToTwiceItsDegreesOfFreedom) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   double gamma = 0.0, state = 0.0, smoothed = 0.0, phase[3] = {0, 0, 0};
   int phase_n[3] = {0, 0, 0};
   const int seeds = 6;
@@ -326,7 +326,7 @@ TEST(Filter, NeesWithinHalfToTwiceItsDegreesOfFreedom) {
 // until the hold model's floor (its random walk, hold_psd) stops it.
 TEST(Filter, HeldShapeAveragesDownAsOneOverSqrtFrames) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d gamma = gamma_from_phi_psi(0.7, 1.3);
   const int frames = 1000, seeds = 40;
   std::vector<double> ss(frames, 0.0);
@@ -334,7 +334,7 @@ TEST(Filter, HeldShapeAveragesDownAsOneOverSqrtFrames) {
   for (int seed = 0; seed < seeds; ++seed) {
     std::mt19937_64 rng(1000 + seed);
     Filter filter(rig_model(setup));
-    ShapeEstimator<12> per_frame(rig_model(setup));
+    CcShapeEstimator<12> per_frame(rig_model(setup));
     for (int k = 0; k < frames; ++k) {
       const Channels q = read(model, gamma, rng);
       const double e = tip_error(model, filter.update(q, k * kFramePeriod_s).shape, gamma);
@@ -368,7 +368,7 @@ TEST(Filter, HeldShapeAveragesDownAsOneOverSqrtFrames) {
 // move but averages little. The IMM does both.
 TEST(Filter, AdaptiveIntensityBeatsEveryFixedOne) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const std::vector<SimRun> runs = {hand_run(model, 21), hand_run(model, 22)};
   auto phases = [&](const FilterOptions& options, double& hold_m, double& quick_m, double& all_m) {
     Errors hold, quick, all;
@@ -405,13 +405,13 @@ TEST(Filter, AdaptiveIntensityBeatsEveryFixedOne) {
 // Robustness
 
 // Frames of a slow sweep starting at (phi, psi) = (0.3, 0.8).
-SimRun slow_run(const FieldModel& model, double duration_s, std::uint64_t seed) {
+SimRun slow_run(const CcFieldModel& model, double duration_s, std::uint64_t seed) {
   return simulate(model, {{duration_s, 0.6, 1.1, Phase::kSweep}}, 0.3, 0.8, seed);
 }
 
 TEST(Filter, OutlierFrameIsGatedAndCounted) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   SimRun run = slow_run(model, 1.0, 31);
   const std::size_t bad = 300;
   run.q_T[bad].segment<3>(6).array() += 500e-6;  // sensor 2: +500 uT on each axis
@@ -457,11 +457,11 @@ TEST(Filter, OutlierFrameIsGatedAndCounted) {
 
 TEST(Filter, MissingSensorStillTracks) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   SimRun run = hand_run(model, 41);
   for (std::size_t k = 0; k < run.q_T.size(); ++k) run.q_T[k].segment<3>(3).setConstant(std::nan(""));
   Filter filter(rig_model(setup));
-  ShapeEstimator<12> per_frame(rig_model(setup));
+  CcShapeEstimator<12> per_frame(rig_model(setup));
   Errors f, p;
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
     const FilterEstimate e = filter.update(run.q_T[k], run.t_s[k]);
@@ -483,7 +483,7 @@ TEST(Filter, MissingSensorStillTracks) {
 
 TEST(Filter, JumpOfTheTruthReinitialises) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d before = gamma_from_phi_psi(0.3, 0.6), after = gamma_from_phi_psi(0.3 + kPi, 2.6);
   std::mt19937_64 rng(51);
   Filter filter(rig_model(setup));
@@ -518,7 +518,7 @@ TEST(Filter, JumpOfTheTruthReinitialises) {
 // frame it happens: the cold start disagrees with the filter.
 TEST(Filter, JumpWithoutTheGateIsCaughtByTheNisCheck) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d before = gamma_from_phi_psi(0.3, 0.6), after = gamma_from_phi_psi(0.3 + kPi, 2.6);
   FilterOptions options;
   options.gate_innovations = false;
@@ -535,7 +535,7 @@ TEST(Filter, JumpWithoutTheGateIsCaughtByTheNisCheck) {
 
 TEST(Filter, RespectsTheBendLimit) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   // A sweep out to psi = pi, then data from psi = 3.4 (beyond the robot's
   // bend, within the model's), then a return.
   const SimRun run = simulate(model,
@@ -544,16 +544,16 @@ TEST(Filter, RespectsTheBendLimit) {
                                {0.5, 0.5, 3.4, Phase::kHold},
                                {1.0, 0.2, 2.0, Phase::kSweep}},
                               0.5, 1.5, 61);
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<ballchain::ConstantCurvature, 12>(rig_model(setup), run.q_T, run.t_s);
   Filter filter(rig_model(setup));
   int on_bound = 0;
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
     const FilterEstimate e = filter.update(run.q_T[k], run.t_s[k]);
-    ASSERT_LE(e.shape.gamma.norm(), kPi * (1 + 1e-12)) << k;
-    ASSERT_LE(smoothed[k].shape.gamma.norm(), kPi * (1 + 1e-12)) << k;
-    on_bound += e.shape.psi_rad > kPi - 0.02;
+    ASSERT_LE(e.shape.params.norm(), kPi * (1 + 1e-12)) << k;
+    ASSERT_LE(smoothed[k].shape.params.norm(), kPi * (1 + 1e-12)) << k;
+    on_bound += psi_from_gamma(e.shape.params) > kPi - 0.02;
     if (run.phase[k] == Phase::kHold) {
-      EXPECT_NEAR(e.shape.psi_rad, kPi, 0.05) << k;
+      EXPECT_NEAR(psi_from_gamma(e.shape.params), kPi, 0.05) << k;
     }
   }
   EXPECT_GT(on_bound, 100);
@@ -563,7 +563,7 @@ TEST(Filter, RespectsTheBendLimit) {
 
 TEST(Filter, StepFromTheTimesAndATimeGapReinitialises) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 0.5, 71);
   Filter filter(rig_model(setup));
   for (std::size_t k = 0; k < 100; ++k) {
@@ -608,7 +608,7 @@ SimRun with_frozen_clock(SimRun run, double from_s, double to_s, std::size_t* fi
 struct Honesty {
   int converged = 0, beyond_3_sigma = 0;
   double max_error_m = 0.0, sigma_at_max_m = 0.0;
-  void add(const FieldModel& model, const ShapeEstimate& e, const Eigen::Vector2d& truth) {
+  void add(const CcFieldModel& model, const ShapeEstimate& e, const Eigen::Vector2d& truth) {
     if (!e.usable()) return;
     const Eigen::Vector3d d = e.tip_m - model.tip_m(truth);
     const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(e.tip_cov_m2);
@@ -634,11 +634,11 @@ struct Honesty {
 // re-initialises. The smoother does not link across the frozen frames.
 TEST(Filter, FrozenClockIsATimeFaultAndEstimatesStayHonest) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   std::size_t first = 0, end = 0;
   const SimRun run = with_frozen_clock(hand_run(model, 1), 2.0, 5.5, &first, &end);
   std::vector<FilterEstimate> filtered;
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s, FilterOptions(), &filtered);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<ballchain::ConstantCurvature, 12>(rig_model(setup), run.q_T, run.t_s, FilterOptions(), &filtered);
   Honesty filter, smoother;
   int faults = 0;
   for (std::size_t k = first; k < end; ++k) {
@@ -673,7 +673,7 @@ TEST(Filter, FrozenClockIsATimeFaultAndEstimatesStayHonest) {
 // on, or reset(), starts the filter again.
 TEST(Filter, StepBelowMinStepIsATimeFault) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 0.5, 72);
   Filter creeping(rig_model(setup));
   EXPECT_EQ(creeping.update(run.q_T[0], 0.0).status, FilterStatus::kInitialised);
@@ -694,9 +694,9 @@ TEST(Filter, StepBelowMinStepIsATimeFault) {
   // Its covariance is this frame's alone, as a fresh filter starts with.
   Filter fresh(rig_model(setup));
   const FilterEstimate own = fresh.update(run.q_T[k - 1], 0.0);
-  EXPECT_LT((frozen.shape.gamma - own.shape.gamma).norm(), 1e-6);
-  const double own_trace = frozen.noise_scale * own.shape.gamma_cov.trace();  // the filter's noise level
-  EXPECT_NEAR(frozen.shape.gamma_cov.trace(), own_trace, 1e-3 * own_trace);
+  EXPECT_LT((frozen.shape.params - own.shape.params).norm(), 1e-6);
+  const double own_trace = frozen.noise_scale * own.shape.params_cov.trace();  // the filter's noise level
+  EXPECT_NEAR(frozen.shape.params_cov.trace(), own_trace, 1e-3 * own_trace);
   // Frozen, with too few channels: a time fault with no estimate.
   Channels two = Channels::Constant(std::nan(""));
   two.head<2>() = run.q_T[k].head<2>();
@@ -745,7 +745,7 @@ TEST(Filter, MinStepIsAValidatedOption) {
 
 TEST(Filter, SaturatedMaskedAndEmptyFramesAreLeftOut) {
   ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 0.5, 81);
   // Before the first usable frame there is no estimate.
   Filter filter(rig_model(setup));
@@ -776,7 +776,7 @@ TEST(Filter, SaturatedMaskedAndEmptyFramesAreLeftOut) {
   const FilterEstimate predicted = filter.update(two, run.t_s[51]);
   EXPECT_EQ(predicted.status, FilterStatus::kPredicted);
   EXPECT_EQ(predicted.shape.status, EstimateStatus::kInvalidInput);
-  EXPECT_TRUE(predicted.shape.gamma.allFinite());
+  EXPECT_TRUE(predicted.shape.params.allFinite());
   EXPECT_LT(tip_error(model, predicted.shape, run.gamma[51]), 1e-3);
   EXPECT_EQ(filter.update(run.q_T[52], run.t_s[52]).status, FilterStatus::kUpdated);
 }
@@ -787,7 +787,7 @@ TEST(Filter, SaturatedMaskedAndEmptyFramesAreLeftOut) {
 // gate and the filter re-initialises over and over.
 TEST(Filter, UnderstatedNoiseIsFoundByTheNoiseScale) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SimRun run = hand_run(model, 91);
   for (bool adapt : {true, false}) {
     FilterOptions options;
@@ -827,17 +827,17 @@ TEST(Filter, UnderstatedNoiseIsFoundByTheNoiseScale) {
 
 TEST(Filter, DynamicSizeMatchesFixedSize) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 0.3, 101);
   Filter fixed(rig_model(setup));
-  ShapeFilter<> dynamic(rig_model(setup));
+  CcShapeFilter<> dynamic(rig_model(setup));
   for (std::size_t k = 0; k < run.q_T.size(); ++k) {
     const FilterEstimate a = fixed.update(run.q_T[k], run.t_s[k]);
     const FilterEstimate b = dynamic.update(Eigen::VectorXd(run.q_T[k]), run.t_s[k]);
-    ASSERT_LT((a.shape.gamma - b.shape.gamma).norm(), 1e-12) << k;
+    ASSERT_LT((a.shape.params - b.shape.params).norm(), 1e-12) << k;
     ASSERT_EQ(a.status, b.status);
   }
-  EXPECT_THROW(ShapeFilter<9>{rig_model(setup)}, std::invalid_argument);
+  EXPECT_THROW(CcShapeFilter<9>{rig_model(setup)}, std::invalid_argument);
   FilterOptions bad;
   bad.sigma_T = Eigen::VectorXd::Constant(11, 1e-6);
   EXPECT_THROW(Filter(rig_model(setup), bad), std::invalid_argument);
@@ -886,9 +886,9 @@ TEST(Filter, OptionsNameWhatIsOutOfRange) {
 // shape (model_mismatch, not usable), and a wrong-size vector is an error.
 TEST(Filter, NoSignalAndModelMismatchAreReported) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SimRun run = slow_run(model, 1.0, 7);
-  ShapeFilter<> dynamic(rig_model(setup));
+  CcShapeFilter<> dynamic(rig_model(setup));
   EXPECT_THROW((void)dynamic.update(Eigen::VectorXd::Zero(9), 0.0), std::invalid_argument);
   EXPECT_THROW((void)dynamic.update(Eigen::VectorXd(), 0.0), std::invalid_argument);
 
@@ -943,10 +943,10 @@ TEST(Filter, NoSignalAndModelMismatchAreReported) {
 // larger than the filtered one, and its error is lower where the filter lags.
 TEST(Smoother, ShrinksTheCovarianceAndTheLag) {
   const ballchain::Setup setup = paper();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const SimRun run = hand_run(model, 111);
   std::vector<FilterEstimate> filtered;
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig_model(setup), run.q_T, run.t_s, FilterOptions(), &filtered);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<ballchain::ConstantCurvature, 12>(rig_model(setup), run.q_T, run.t_s, FilterOptions(), &filtered);
   ASSERT_EQ(smoothed.size(), run.q_T.size());
   // RTS over the IMM's moment-matched steps need not shrink the covariance
   // at every frame (where the mode probabilities swing, the filter's own
@@ -956,11 +956,11 @@ TEST(Smoother, ShrinksTheCovarianceAndTheLag) {
   double nees[3] = {0, 0, 0};
   int n[3] = {0, 0, 0};
   for (std::size_t k = 0; k < smoothed.size(); ++k) {
-    larger += smoothed[k].shape.gamma_cov.trace() > filtered[k].shape.gamma_cov.trace() * (1 + 1e-9);
+    larger += smoothed[k].shape.params_cov.trace() > filtered[k].shape.params_cov.trace() * (1 + 1e-9);
     if (k < 50) continue;
-    const Eigen::Vector2d d = smoothed[k].shape.gamma - run.gamma[k];
+    const Eigen::Vector2d d = smoothed[k].shape.params - run.gamma[k];
     const int p = static_cast<int>(run.phase[k]);
-    nees[p] += d.dot(smoothed[k].shape.gamma_cov.ldlt().solve(d));
+    nees[p] += d.dot(smoothed[k].shape.params_cov.ldlt().solve(d));
     ++n[p];
   }
   std::printf("smoothed covariance above the filtered at %d of %zu frames; smoothed NEES sweep %.2f, hold %.2f, quick %.2f\n",
@@ -973,8 +973,8 @@ TEST(Smoother, ShrinksTheCovarianceAndTheLag) {
     EXPECT_LE(nees[p] / n[p], 4.0) << p;
   }
   // The last frame has nothing after it: smoothed = filtered.
-  EXPECT_LT((smoothed.back().shape.gamma - filtered.back().shape.gamma).norm(), 1e-12);
-  EXPECT_THROW(filter_and_smooth<12>(rig_model(setup), run.q_T, {0.0}), std::invalid_argument);
+  EXPECT_LT((smoothed.back().shape.params - filtered.back().shape.params).norm(), 1e-12);
+  EXPECT_THROW((filter_and_smooth<ballchain::ConstantCurvature, 12>(rig_model(setup), run.q_T, {0.0})), std::invalid_argument);
 }
 
 }  // namespace

@@ -24,18 +24,18 @@ using Counting = ballchain::testing::AllocationCounter;
 template <int N>
 void run_without_heap(const FilterOptions& options) {
   const Setup setup = load_setup(BALLCHAIN_CALIB_DIR "/paper_config_I.yaml");
-  ShapeFilter<N> filter(rig_model(setup), options);
-  const FieldModel& model = filter.model();
+  CcShapeFilter<N> filter(rig_model(setup), options);
+  const CcFieldModel& model = filter.model();
   std::mt19937 rng(3);
   std::normal_distribution<double> noise(0.0, 3e-6);
   // A sweep to the bend limit and beyond, an outlier, a NaN sensor, a
   // frozen clock (time faults, then a re-initialisation), a jump
   // (re-initialisation by rejections), a time gap (re-initialisation), a
   // frame with too few channels.
-  std::vector<typename ShapeFilter<N>::Channels> q;
+  std::vector<typename CcShapeFilter<N>::Channels> q;
   std::vector<double> t;
   for (int i = 0; i < 400; ++i) {
-    typename ShapeFilter<N>::Channels s(12);
+    typename CcShapeFilter<N>::Channels s(12);
     double psi = std::min(3.3, 0.4 + 0.01 * i), phi = 0.3;
     if (i >= 300) {
       psi = 1.0;
@@ -62,7 +62,7 @@ void run_without_heap(const FilterOptions& options) {
       nis_high += e.reinit_cause == FilterReinitCause::kNisHigh;
       predicted += e.status == FilterStatus::kPredicted;
       time_faults += e.status == FilterStatus::kTimeFault;
-      boundary += e.shape.psi_rad > kPi - 1e-4;
+      boundary += psi_from_gamma(e.shape.params) > kPi - 1e-4;
     }
     filter.reset();
     const FilterEstimate again = filter.update(q[0], 10.0);

@@ -8,10 +8,9 @@
 #include <cmath>
 #include <iostream>
 
+#include "ballchain/any_estimator.hpp"
 #include "ballchain/field_csv.hpp"
 #include "ballchain/setup.hpp"
-#include "ballchain/shape_estimator.hpp"
-#include "ballchain/shape_filter.hpp"
 #include "commands.hpp"
 #include "output.hpp"
 
@@ -19,9 +18,26 @@ namespace ballchain::analyze {
 
 nlohmann::ordered_json estimate_to_json(const ShapeEstimate& e) {
   nlohmann::ordered_json record;
-  record["gamma"] = to_json(e.gamma);
-  record["phi_deg"] = e.phi_rad * kDegPerRad;
-  record["psi_deg"] = e.psi_rad * kDegPerRad;
+  // The model's own parameters; CC's gamma, phi and psi besides (null for
+  // another model), as before the models.
+  record["model"] = e.model != nullptr ? nlohmann::ordered_json(e.model->id) : nullptr;
+  record["params"] = nlohmann::ordered_json::array();
+  record["param_names"] = nlohmann::ordered_json::array();
+  record["params_std"] = nlohmann::ordered_json::array();
+  const ShapeParams params_std = e.params_std();
+  for (Eigen::Index i = 0; i < e.params.size(); ++i) {
+    record["params"].push_back(e.params[i]);
+    record["param_names"].push_back(e.model != nullptr ? e.model->param_names[i] : "");
+    record["params_std"].push_back(e.covariance_known ? nlohmann::ordered_json(params_std[i]) : nullptr);
+  }
+  if (is_constant_curvature(e.model)) {
+    const Eigen::Vector2d gamma = e.params;
+    record["gamma"] = to_json(gamma);
+    record["phi_deg"] = phi_from_gamma(gamma) * kDegPerRad;
+    record["psi_deg"] = psi_from_gamma(gamma) * kDegPerRad;
+  } else {
+    record["gamma"] = record["phi_deg"] = record["psi_deg"] = nullptr;
+  }
   record["tip_m"] = to_json(e.tip_m);
   record["status"] = to_string(e.status);
   record["lost_track_recovered"] = e.lost_track_recovered;
@@ -55,7 +71,7 @@ std::vector<double> sample_times(const std::vector<FieldSample>& samples, double
 
 nlohmann::ordered_json filter_to_json(const FilterEstimate& f) {
   nlohmann::ordered_json record = estimate_to_json(f.shape);
-  record["gamma_rate"] = to_json(f.gamma_rate);
+  record["gamma_rate"] = to_json(f.params_rate);
   record["filter_status"] = to_string(f.status);
   record["gated"] = f.gated;
   return record;
@@ -90,7 +106,7 @@ void add_estimate_command(CLI::App& app, Runner& run) {
         options->data_path == "-" ? read_field_csv(std::cin, "stdin", setup.num_sensors())
                                   : read_field_csv(options->data_path, setup.num_sensors());
     for (const FieldSample& sample : samples) check_labels(sample, options->data_path == "-" ? "stdin" : options->data_path);
-    const FieldModel model(rig_model(setup));
+    const CcFieldModel model(rig_model(setup));
     auto write_row = [&](std::size_t row, nlohmann::ordered_json record, const Eigen::Vector3d& tip_m) {
       nlohmann::ordered_json out;
       out["row"] = row;
@@ -108,18 +124,18 @@ void add_estimate_command(CLI::App& app, Runner& run) {
       std::vector<Eigen::VectorXd> q(samples.size());
       for (std::size_t row = 0; row < samples.size(); ++row) q[row] = samples[row].field_T;
       if (options->smooth) {
-        const std::vector<FilterEstimate> rows = filter_and_smooth<>(rig_model(setup), q, t);
+        const std::vector<FilterEstimate> rows = filter_and_smooth_any(rig_model(setup), q, t);
         for (std::size_t row = 0; row < rows.size(); ++row) write_row(row, filter_to_json(rows[row]), rows[row].shape.tip_m);
         return 0;
       }
-      ShapeFilter<> filter(rig_model(setup));  // --filter: forward only, each row as it comes
+      AnyShapeFilter filter(rig_model(setup));  // --filter: forward only, each row as it comes
       for (std::size_t row = 0; row < samples.size(); ++row) {
         const FilterEstimate f = filter.update(q[row], t[row]);
         write_row(row, filter_to_json(f), f.shape.tip_m);
       }
       return 0;
     }
-    ShapeEstimator<> estimator(rig_model(setup));
+    AnyShapeEstimator estimator(rig_model(setup));
     for (std::size_t row = 0; row < samples.size(); ++row) {
       const FieldSample& sample = samples[row];
       const ShapeEstimate e = options->track ? estimator.track(sample.field_T) : estimator.estimate(sample.field_T);

@@ -29,7 +29,7 @@ void add_field_command(CLI::App& app, Runner& run) {
       ->check(finite_range(0.0, 180.0));
   sub->add_flag("--jacobian", options->jacobian, "Also print dq/dgamma (rows in q order)");
   set_work(*sub, run, options->common, [options](const Setup& setup, RecordWriter& out) {
-    const FieldModel model(rig_model(setup));
+    const CcFieldModel model(rig_model(setup));
     const Eigen::Vector2d gamma = gamma_from_phi_psi(options->phi_deg * kRadPerDeg, options->psi_deg * kRadPerDeg);
     Eigen::MatrixX2d J;
     const Eigen::VectorXd q = model.field_T(gamma, options->jacobian ? &J : nullptr);

@@ -332,7 +332,7 @@ class Board {
 
   const Options& o_;
   const ballchain::Setup& setup_;
-  const ballchain::FieldModel model_;
+  const ballchain::CcFieldModel model_;
   const ballchain::lcm::Channels channels_;
   std::unique_ptr<::lcm::LCM> lcm_;
   std::mt19937_64 rng_;

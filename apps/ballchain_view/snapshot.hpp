@@ -41,7 +41,7 @@ class Snapshots {
 
   Setup setup_;
   SceneOptions options_;
-  FieldModel model_;
+  CcFieldModel model_;
 };
 
 }  // namespace ballchain::view

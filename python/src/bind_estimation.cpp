@@ -1,21 +1,21 @@
 // SPDX-License-Identifier: BSD-3-Clause
 // Estimate, ShapeEstimator, FilterOptions, FilterEstimate, ShapeFilter and
-// the offline filter_and_smooth. A rig of four sensors (12 channels) runs
-// the fixed-size instantiations (the server's), any other the dynamic ones;
-// both are compiled once in ballchain::model.
+// the offline filter_and_smooth, over AnyShapeEstimator / AnyShapeFilter: the
+// setup's shape model, fixed-size for four sensors (the server's), else
+// dynamic; all compiled once in ballchain::model.
 #include <nanobind/eigen/dense.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <memory>
 #include <variant>
 
 #include "arrays.hpp"
+#include "ballchain/any_estimator.hpp"
 #include "ballchain/setup.hpp"
-#include "ballchain/shape_estimator.hpp"
-#include "ballchain/shape_filter.hpp"
 #include "bindings.hpp"
 
 namespace ballchain::python {
@@ -23,17 +23,6 @@ namespace ballchain::python {
 using namespace nb::literals;
 
 namespace {
-
-constexpr int kFourSensors = 12;
-
-// The fixed-size instantiation for a four-sensor rig, else the dynamic one.
-template <template <int> class Sized>
-using SizedFor = std::variant<Sized<kFourSensors>, Sized<Eigen::Dynamic>>;
-template <template <int> class Sized, typename... Args>
-SizedFor<Sized> make_for(const RigModel& rig, const Args&... args) {
-  if (rig.num_channels() == kFourSensors) return SizedFor<Sized>(std::in_place_index<0>, rig, args...);
-  return SizedFor<Sized>(std::in_place_index<1>, rig, args...);
-}
 
 /// An Estimate from ShapeFilter: the filter's posterior as an Estimate, and
 /// the filter's own outputs (FilterEstimate) beside it.
@@ -53,23 +42,47 @@ std::vector<int> dropped_channels(const ShapeEstimate& e) {
   return out;
 }
 
+// CC's gamma, phi and psi of an estimate (NaN for another model).
+Eigen::Vector2d cc_gamma(const ShapeEstimate& e) {
+  return is_constant_curvature(e.model) ? Eigen::Vector2d(e.params)
+                                        : Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN());
+}
+double cc_phi(const ShapeEstimate& e) { return is_constant_curvature(e.model) ? phi_from_gamma(e.params) : std::nan(""); }
+double cc_psi(const ShapeEstimate& e) { return is_constant_curvature(e.model) ? psi_from_gamma(e.params) : std::nan(""); }
+
+std::vector<std::string> param_names(const ShapeEstimate& e) {
+  std::vector<std::string> names;
+  for (Eigen::Index i = 0; e.model != nullptr && i < e.params.size(); ++i) names.emplace_back(e.model->param_names[i]);
+  return names;
+}
+
 std::string estimate_repr(const ShapeEstimate& e, const char* type) {
   char buffer[200];
   std::snprintf(buffer, sizeof buffer, "%s(status='%s', phi=%.2f deg, psi=%.2f deg, tip_m=[%.5f, %.5f, %.5f], chi=%.3g)",
-                type, to_string(e.status), e.phi_rad * kDegPerRad, e.psi_rad * kDegPerRad, e.tip_m.x(), e.tip_m.y(),
+                type, to_string(e.status), cc_phi(e) * kDegPerRad, cc_psi(e) * kDegPerRad, e.tip_m.x(), e.tip_m.y(),
                 e.tip_m.z(), e.chi);
   return buffer;
 }
 
 void bind_estimate(nb::module_& m) {
   nb::class_<ShapeEstimate>(m, "Estimate", "One shape estimate (ShapeEstimator.estimate / track).")
-      .def_prop_ro("gamma", [](const ShapeEstimate& e) { return e.gamma; }, "Shape parameter, rad (2,).")
-      .def_ro("phi", &ShapeEstimate::phi_rad, "Bending plane, rad.")
-      .def_ro("psi", &ShapeEstimate::psi_rad, "Total bending angle, rad.")
+      .def_prop_ro("model", [](const ShapeEstimate& e) { return std::string(e.model != nullptr ? e.model->id : ""); },
+                   "The shape model's id, e.g. 'constant_curvature'.")
+      .def_prop_ro("params", [](const ShapeEstimate& e) { return Eigen::VectorXd(e.params); },
+                   "The model's parameters, in its units (dim,); constant curvature: gamma.")
+      .def_prop_ro("param_names", &param_names, "Names of params, e.g. ['gamma_x', 'gamma_y'].")
+      .def_prop_ro("params_std", [](const ShapeEstimate& e) { return Eigen::VectorXd(e.params_std()); },
+                   "Standard deviation of each parameter (infinite when unknown).")
+      .def_prop_ro("params_cov", [](const ShapeEstimate& e) { return Eigen::MatrixXd(e.params_cov); },
+                   "Covariance of params (dim, dim).")
+      .def_prop_ro("gamma", &cc_gamma, "Constant curvature's shape parameter, rad (2,) (NaN for another model).")
+      .def_prop_ro("phi", &cc_phi, "Bending plane, rad (constant curvature).")
+      .def_prop_ro("psi", &cc_psi, "Total bending angle, rad (constant curvature).")
       .def_prop_ro("tip_m", [](const ShapeEstimate& e) { return e.tip_m; }, "Tip, world frame, m (3,).")
       .def_prop_ro("tip_cov_m2", [](const ShapeEstimate& e) { return e.tip_cov_m2; },
                    "Tip covariance, m^2 (3, 3); infinite diagonal when unobservable.")
-      .def_prop_ro("gamma_cov", [](const ShapeEstimate& e) { return e.gamma_cov; }, "Covariance of gamma, rad^2.")
+      .def_prop_ro("gamma_cov", [](const ShapeEstimate& e) { return Eigen::MatrixXd(e.params_cov); },
+                   "Covariance of gamma, rad^2 (constant curvature: params_cov).")
       .def_prop_ro("balls_m", &balls_rows, "Ball centres, world frame, m (num_balls, 3).")
       .def_ro("chi", &ShapeEstimate::chi, "Observability: reciprocal condition number of the weighted Jacobian.")
       .def_prop_ro("status", [](const ShapeEstimate& e) { return std::string(to_string(e.status)); },
@@ -77,7 +90,7 @@ void bind_estimate(nb::module_& m) {
                    "'no_signal' or 'unobservable'.")
       .def_prop_ro("usable", &ShapeEstimate::usable, "The solve converged: the estimate may be used.")
       .def_ro("ambiguous", &ShapeEstimate::ambiguous, "A distinct second minimum has near-equal cost.")
-      .def_prop_ro("runner_up_gamma", [](const ShapeEstimate& e) { return e.runner_up_gamma; })
+      .def_prop_ro("runner_up_gamma", [](const ShapeEstimate& e) { return Eigen::VectorXd(e.runner_up_params); })
       .def_ro("iterations", &ShapeEstimate::iterations)
       .def_ro("cost", &ShapeEstimate::cost, "0.5 |K (q(gamma) - q)|^2, residual units (uT^2 by default).")
       .def_ro("residual_rms_T", &ShapeEstimate::residual_rms_T)
@@ -95,39 +108,22 @@ void bind_estimate(nb::module_& m) {
 // ---------------------------------------------------------------------------
 // ShapeEstimator: the fixed-size estimator for four sensors, else the dynamic one.
 
-template <int N>
-class Estimator {
+class PyShapeEstimator {
  public:
-  explicit Estimator(const RigModel& rig) : estimator_(rig) { q_.resize(estimator_.num_channels()); }
-  ShapeEstimate estimate(ArrayLike q) { return estimator_.estimate(read(q)); }
-  ShapeEstimate track(ArrayLike q) { return estimator_.track(read(q)); }
-  int num_channels() const { return estimator_.num_channels(); }
-  int grid_size() const { return estimator_.grid_size(); }
+  explicit PyShapeEstimator(const Setup& setup) : impl_(rig_model(setup)) { q_.resize(impl_.num_channels()); }
+  ShapeEstimate estimate(ArrayLike q) { return impl_.estimate(read(q)); }
+  ShapeEstimate track(ArrayLike q) { return impl_.track(read(q)); }
+  int num_channels() const { return impl_.num_channels(); }
+  int grid_size() const { return impl_.grid_size(); }
 
  private:
   // NaN is a dropped channel (the estimator's convention), so it passes.
-  const typename ShapeEstimator<N>::Channels& read(ArrayLike q) {
+  const Eigen::VectorXd& read(ArrayLike q) {
     read_vector(q, "q", Finite::kAllowNaN, q_);
     return q_;
   }
-  ShapeEstimator<N> estimator_;
-  typename ShapeEstimator<N>::Channels q_;  // the sample, sized once
-};
-
-class PyShapeEstimator {
- public:
-  explicit PyShapeEstimator(const Setup& setup) : impl_(make_for<Estimator>(rig_model(setup))) {}
-  ShapeEstimate estimate(ArrayLike q) {
-    return std::visit([&](auto& e) { return e.estimate(q); }, impl_);
-  }
-  ShapeEstimate track(ArrayLike q) {
-    return std::visit([&](auto& e) { return e.track(q); }, impl_);
-  }
-  int num_channels() const { return std::visit([](const auto& e) { return e.num_channels(); }, impl_); }
-  int grid_size() const { return std::visit([](const auto& e) { return e.grid_size(); }, impl_); }
-
- private:
-  SizedFor<Estimator> impl_;
+  AnyShapeEstimator impl_;
+  Eigen::VectorXd q_;  // the sample, sized once
 };
 
 void bind_estimator(nb::module_& m) {
@@ -182,10 +178,13 @@ void bind_filter_estimate(nb::module_& m) {
   nb::class_<FilterResult, ShapeEstimate>(m, "FilterEstimate",
                                           "An Estimate from ShapeFilter.update: the filter's posterior, and the "
                                           "filter's state.")
-      .def_prop_ro("gamma_rate", [](const FilterResult& r) { return r.filter.gamma_rate; }, "d gamma / dt, rad/s (2,).")
-      .def_prop_ro("gamma_rate_cov", [](const FilterResult& r) { return r.filter.gamma_rate_cov; })
-      .def_prop_ro("state_cov", [](const FilterResult& r) { return r.filter.state_cov; },
-                   "Covariance of (gamma, gamma_rate) (4, 4).")
+      .def_prop_ro("params_rate", [](const FilterResult& r) { return Eigen::VectorXd(r.filter.params_rate); },
+                   "d params / dt, the model's units per second (dim,).")
+      .def_prop_ro("gamma_rate", [](const FilterResult& r) { return Eigen::VectorXd(r.filter.params_rate); },
+                   "d gamma / dt, rad/s (2,) (constant curvature: params_rate).")
+      .def_prop_ro("gamma_rate_cov", [](const FilterResult& r) { return Eigen::MatrixXd(r.filter.params_rate_cov()); })
+      .def_prop_ro("state_cov", [](const FilterResult& r) { return Eigen::MatrixXd(r.filter.state_cov); },
+                   "Covariance of (params, params_rate) (2 dim, 2 dim).")
       .def_prop_ro("filter_status", [](const FilterResult& r) { return std::string(to_string(r.filter.status)); },
                    "'updated', 'gated', 'predicted', 'initialised', 'reinitialised', 'not_initialised' or "
                    "'time_fault' (the clock did not advance: the frame's own estimate).")
@@ -202,39 +201,22 @@ void bind_filter_estimate(nb::module_& m) {
       .def("__repr__", [](const FilterResult& r) { return estimate_repr(r, "FilterEstimate"); });
 }
 
-template <int N>
-class Filter {
- public:
-  Filter(const RigModel& rig, const FilterOptions& options) : filter_(rig, options) {
-    q_.resize(filter_.num_channels());
-  }
-  FilterResult update(ArrayLike q, double t_s, std::uint64_t exclude) {
-    read_vector(q, "q", Finite::kAllowNaN, q_);
-    return FilterResult(filter_.update(q_, t_s, exclude));
-  }
-  void reset() { filter_.reset(); }
-  int num_channels() const { return filter_.num_channels(); }
-
- private:
-  ShapeFilter<N> filter_;
-  typename ShapeFilter<N>::Channels q_;  // the sample, sized once
-};
-
 class PyShapeFilter {
  public:
-  PyShapeFilter(const Setup& setup, const FilterOptions& options)
-      : impl_(make_for<Filter>(rig_model(setup), options)) {}
+  PyShapeFilter(const Setup& setup, const FilterOptions& options) : impl_(rig_model(setup), options) {
+    q_.resize(impl_.num_channels());
+  }
   FilterResult update(ArrayLike q, double t_s, std::uint64_t exclude) {
     if (!std::isfinite(t_s)) raise_value_error("t_s", "not finite");
-    return std::visit([&](auto& f) { return f.update(q, t_s, exclude); }, impl_);
+    read_vector(q, "q", Finite::kAllowNaN, q_);
+    return FilterResult(impl_.update(q_, t_s, exclude));
   }
-  void reset() {
-    std::visit([](auto& f) { f.reset(); }, impl_);
-  }
-  int num_channels() const { return std::visit([](const auto& f) { return f.num_channels(); }, impl_); }
+  void reset() { impl_.reset(); }
+  int num_channels() const { return impl_.num_channels(); }
 
  private:
-  SizedFor<Filter> impl_;
+  AnyShapeFilter impl_;
+  Eigen::VectorXd q_;  // the sample, sized once
 };
 
 // One frame per row: gamma (n, 2), phi_rad, psi_rad, chi (n,), tip_m (n, 3),
@@ -246,12 +228,13 @@ nb::dict run_dict(const std::vector<FilterEstimate>& run) {
   std::vector<double> usable(n);
   for (size_t i = 0; i < n; ++i) {
     const ShapeEstimate& e = run[i].shape;
-    for (int k = 0; k < 2; ++k) gamma[2 * i + k] = e.gamma[k], rate[2 * i + k] = run[i].gamma_rate[k];
+    const Eigen::Vector2d g = cc_gamma(e);
+    for (int k = 0; k < 2; ++k) gamma[2 * i + k] = g[k], rate[2 * i + k] = run[i].params_rate.size() == 2 ? run[i].params_rate[k] : 0.0;
     for (int k = 0; k < 3; ++k) tip[3 * i + k] = e.tip_m[k];
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) cov[9 * i + 3 * r + c] = e.tip_cov_m2(r, c);
     }
-    phi[i] = e.phi_rad, psi[i] = e.psi_rad, chi[i] = e.chi;
+    phi[i] = cc_phi(e), psi[i] = cc_psi(e), chi[i] = e.chi;
     usable[i] = run[i].status != FilterStatus::kNotInitialised;
     status.append(to_string(run[i].status));
   }
@@ -278,8 +261,8 @@ nb::dict filter_and_smooth_arrays(const Setup& setup, ArrayLike q_obj, ArrayLike
     nb::gil_scoped_release release;
     std::vector<Eigen::VectorXd> frames(q.rows());
     for (Eigen::Index i = 0; i < q.rows(); ++i) frames[i] = q.row(i).transpose();
-    smoothed = filter_and_smooth<Eigen::Dynamic>(rig, frames, std::vector<double>(t.data(), t.data() + t.size()),
-                                                  options, &filtered);
+    smoothed = filter_and_smooth_any(rig, frames, std::vector<double>(t.data(), t.data() + t.size()), options,
+                                     &filtered);
   }
   nb::dict d;
   d["filtered"] = run_dict(filtered);

@@ -1,5 +1,5 @@
 // SPDX-License-Identifier: BSD-3-Clause
-// The Python FieldModel (bind_model.cpp; observability_chi takes it too).
+// The Python CcFieldModel (bind_model.cpp; observability_chi takes it too).
 #pragma once
 
 #include <Eigen/Core>
@@ -11,12 +11,12 @@
 
 namespace ballchain::python {
 
-/// FieldModel with what it needs to give the balls' moments too (for
+/// CcFieldModel with what it needs to give the balls' moments too (for
 /// comparisons with other field codes, such as magpylib's spheres).
-class PyFieldModel : public FieldModel {
+class PyFieldModel : public CcFieldModel {
  public:
   explicit PyFieldModel(const RigModel& rig)
-      : FieldModel(rig),
+      : CcFieldModel(rig),
         ball_diameter_m_(rig.chain.ball_diameter_m),
         world_R_base_(rig.world_T_base.linear()),
         moment_Am2_(rig.chain.moment_Am2) {}

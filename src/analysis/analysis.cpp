@@ -54,7 +54,7 @@ std::string first_breach(const char* name, const std::vector<double>& values, Ke
 // ---------------------------------------------------------------------------
 // Observability
 
-double observability_chi(const FieldModel& model, const Eigen::Vector2d& gamma) {
+double observability_chi(const CcFieldModel& model, const Eigen::Vector2d& gamma) {
   Eigen::MatrixX2d J;
   model.field_T(gamma, &J);
   return detail::reciprocal_condition(J.transpose() * J);
@@ -70,7 +70,7 @@ std::vector<ObservabilityPoint> observability_grid(const Setup& setup, double ph
         << "): use larger --phi-step-deg / --psi-step-deg";
     throw std::invalid_argument(why.str());
   }
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   std::vector<ObservabilityPoint> out;
   for (double psi : inclusive_range(0.0, 180.0, psi_step_deg)) {
     for (double phi : inclusive_range(-180.0, 180.0, phi_step_deg)) {
@@ -105,8 +105,8 @@ std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const Sensi
   // estimator without region gains), not the datasheet's z / xy ratio.
   Setup uniform = setup;
   for (SensorSpec& s : uniform.sensors) s.noise_T = Eigen::Vector3d::Constant(1e-6);
-  ShapeEstimator<> estimator(rig_model(uniform));
-  const FieldModel& model = estimator.model();
+  CcShapeEstimator<> estimator(rig_model(uniform));
+  const CcFieldModel& model = estimator.model();
   const double length_m = model.chain_length_m();
   std::vector<SensitivityRow> rows;
   const int total = static_cast<int>(options.phi_deg.size() * options.psi_deg.size());
@@ -263,7 +263,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
   std::seed_seq seq{static_cast<std::uint64_t>(options.seed), stream};
   std::mt19937_64 rng(seq);
   SimulatedRig rig(nominal, errors, rng);
-  const FieldModel truth_model(rig_model(rig.truth()));
+  const CcFieldModel truth_model(rig_model(rig.truth()));
 
   std::vector<Eigen::VectorXd> empty;
   for (int i = 0; i < options.tare_frames; ++i) empty.push_back(rig.empty_frame(rng));
@@ -314,12 +314,12 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
     const Setup* setup;
   };
   for (const Method& method : {Method{"paper", &paper}, Method{"ballchain", &calibrated}}) {
-    ShapeEstimator<> per_frame(rig_model(*method.setup));
+    CcShapeEstimator<> per_frame(rig_model(*method.setup));
     FilterOptions filter_options;
     filter_options.sigma_T = channel_sigma_T(*method.setup);
     std::vector<FilterEstimate> filtered;
     const std::vector<FilterEstimate> smoothed =
-        filter_and_smooth<Eigen::Dynamic>(rig_model(*method.setup), frames, times, filter_options, &filtered);
+        filter_and_smooth<ballchain::ConstantCurvature, Eigen::Dynamic>(rig_model(*method.setup), frames, times, filter_options, &filtered);
     std::map<int, ShapeResult> shapes;
     for (std::size_t k = 0; k < frames.size(); ++k) {
       const ShapeEstimate e = per_frame.track(frames[k]);
@@ -502,7 +502,7 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
   if (o.motion != Motion::kHold && !(o.speed_rad_s > 0.0)) {
     throw std::invalid_argument("settings: a sweep or hand motion needs speed_rad_s > 0");
   }
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   Eigen::VectorXd offset(setup.num_channels());
   for (int j = 0; j < setup.num_sensors(); ++j) offset.segment<3>(3 * j) = setup.sensors[j].offset_T;
 
@@ -560,8 +560,8 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
                           static_cast<std::uint64_t>(osr), static_cast<std::uint64_t>(dig_filt), std::uint64_t{1}};
         std::mt19937_64 rng(seq);
         std::normal_distribution<double> normal(0.0, 1.0);
-        ShapeEstimator<> per_frame(rig_model(candidate));
-        ShapeFilter<> filter(rig_model(candidate), filter_options);
+        CcShapeEstimator<> per_frame(rig_model(candidate));
+        CcShapeFilter<> filter(rig_model(candidate), filter_options);
         std::vector<Eigen::Vector3d> tip_track(frames), tip_filter(frames);
         for (int k = 0; k < frames; ++k) {
           const double t_mid = (k + 0.5) * T;

@@ -381,7 +381,7 @@ std::vector<RegionGain> compute_region_gains(const Setup& setup, const std::vect
                                              const RegionGainOptions& options) {
   check_frames(setup, frames, "region gains");
   if (!(options.floor_T > 0.0)) throw CalibrationError("region gains: floor_T must be positive");
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const int n = setup.num_channels();
   Eigen::VectorXd offset(n);
   for (int j = 0; j < setup.num_sensors(); ++j) offset.segment<3>(3 * j) = setup.sensors[j].offset_T;

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
+#include "ballchain/models/constant_curvature.hpp"
 #include "ballchain/shape_filter.hpp"
 
 namespace ballchain::lcm {
@@ -62,16 +63,31 @@ void fill_balls(shape_t& msg, const Balls& ball_m) {
   }
 }
 
+// The model's parameters, and CC's gamma, phi and psi (0 for another model).
+void fill_params(shape_t& msg, const ShapeEstimate& e) {
+  msg.model = e.model != nullptr ? e.model->id : "";
+  msg.num_params = static_cast<std::int8_t>(e.params.size());
+  msg.params.assign(e.params.data(), e.params.data() + e.params.size());
+  msg.params_std.assign(msg.num_params, -1.0);
+  const bool known = e.covariance_known && e.params_cov.rows() == e.params.size();
+  for (int i = 0; known && i < msg.num_params; ++i) msg.params_std[i] = std::sqrt(std::max(0.0, e.params_cov(i, i)));
+  msg.gamma[0] = msg.gamma[1] = msg.phi_rad = msg.psi_rad = 0.0;
+  if (is_constant_curvature(e.model)) {
+    const Eigen::Vector2d gamma = e.params;
+    msg.gamma[0] = gamma.x();
+    msg.gamma[1] = gamma.y();
+    msg.phi_rad = phi_from_gamma(gamma);
+    msg.psi_rad = psi_from_gamma(gamma);
+  }
+}
+
 }  // namespace
 
 shape_t to_message(const ShapeEstimate& e, std::int64_t utime, std::int32_t seq, std::int32_t latency_us) {
   shape_t msg;
   msg.utime = utime;
   msg.seq = seq;
-  msg.gamma[0] = e.gamma.x();
-  msg.gamma[1] = e.gamma.y();
-  msg.phi_rad = e.phi_rad;
-  msg.psi_rad = e.psi_rad;
+  fill_params(msg, e);
   for (int a = 0; a < 3; ++a) msg.tip_m[a] = e.tip_m[a];
   fill_balls(msg, e.ball_m);
   // An infinite (unknown) covariance goes out as -1 on the diagonal: never
@@ -89,6 +105,7 @@ shape_t to_message(const ShapeEstimate& e, std::int64_t utime, std::int32_t seq,
   msg.source = kSourcePerFrame;
   msg.filter_status = -1;
   msg.gamma_rate[0] = msg.gamma_rate[1] = 0.0;
+  msg.params_rate.assign(msg.num_params, 0.0);
   return msg;
 }
 
@@ -96,18 +113,21 @@ shape_t to_message(const FilterEstimate& f, std::int64_t utime, std::int32_t seq
   shape_t msg = to_message(f.shape, utime, seq, latency_us);
   msg.source = kSourceFilter;
   msg.filter_status = static_cast<std::int8_t>(f.status);
-  msg.gamma_rate[0] = f.gamma_rate.x();
-  msg.gamma_rate[1] = f.gamma_rate.y();
+  for (int i = 0; i < msg.num_params && i < f.params_rate.size(); ++i) msg.params_rate[i] = f.params_rate[i];
+  if (is_constant_curvature(f.shape.model)) {
+    msg.gamma_rate[0] = f.params_rate[0];
+    msg.gamma_rate[1] = f.params_rate[1];
+  }
   return msg;
 }
 
-shape_t truth_message(const FieldModel& model, const Eigen::Vector2d& gamma, std::int64_t utime, std::int32_t seq) {
+shape_t truth_message(const CcFieldModel& model, const Eigen::Vector2d& gamma, std::int64_t utime, std::int32_t seq) {
   ShapeEstimate e;
   e.status = EstimateStatus::kConverged;
   e.covariance_known = true;  // the truth: exactly known (0)
-  e.gamma = gamma;
-  e.phi_rad = phi_from_gamma(gamma);
-  e.psi_rad = psi_from_gamma(gamma);
+  e.model = &ConstantCurvature::info();
+  e.params = gamma;
+  e.params_cov.setZero(2, 2);
   e.tip_m = model.tip_m(gamma);
   model.ball_positions_m(gamma, e.ball_m);
   shape_t msg = to_message(e, utime, seq, 0);
@@ -148,6 +168,7 @@ const char* status_text(const shape_t& m) {
   }
 }
 
-static_assert(kMaxBallsInMessage == FieldModel::kMaxBalls, "decode_checked.hpp: the model's ball limit");
+static_assert(kMaxBallsInMessage == kMaxBalls, "decode_checked.hpp: the model's ball limit");
+static_assert(kMaxParamsInMessage == kMaxShapeParams, "decode_checked.hpp: the model's parameter limit");
 
 }  // namespace ballchain::lcm

@@ -7,9 +7,9 @@
 
 namespace ballchain {
 
-template class ShapeEstimator<Eigen::Dynamic>;
-template class ShapeEstimator<12>;
-template class ShapeFilter<Eigen::Dynamic>;
-template class ShapeFilter<12>;
+template class ShapeEstimator<ConstantCurvature, Eigen::Dynamic>;
+template class ShapeEstimator<ConstantCurvature, 12>;
+template class ShapeFilter<ConstantCurvature, Eigen::Dynamic>;
+template class ShapeFilter<ConstantCurvature, 12>;
 
 }  // namespace ballchain

@@ -12,6 +12,7 @@
 #include <limits>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <thread>
 #include <vector>
@@ -24,8 +25,7 @@
 #include "ballchain/server/latency_stats.hpp"
 #include "ballchain/server/recorded_frames.hpp"
 #include "ballchain/server/sensor_map.hpp"
-#include "ballchain/shape_estimator.hpp"
-#include "ballchain/shape_filter.hpp"
+#include "ballchain/any_estimator.hpp"
 
 namespace ballchain::server {
 // The message adapters (Impl has a member named lcm, so name them here).
@@ -47,49 +47,36 @@ struct EstimatorFrame {
   std::uint32_t seq = 0;
 };
 
-/// One estimator behind a virtual call (fixed size for four sensors): the
-/// per-frame estimator or the tracking filter, each giving a SHAPE message.
-struct AnyEstimator {
-  virtual ~AnyEstimator() = default;
+/// The per-frame estimator or the tracking filter of the setup's shape
+/// model (AnyShapeEstimator / AnyShapeFilter), each giving a SHAPE message.
+class FrameEstimator {
+ public:
+  FrameEstimator(const Setup& setup, bool filter) {
+    if (filter) {
+      filter_.emplace(rig_model(setup));
+    } else {
+      estimator_.emplace(rig_model(setup));
+    }
+  }
   /// Estimates the frame; `out` is the message (utime, seq, latency unset).
-  virtual EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) = 0;
-};
-
-template <int N>
-struct FrameEstimatorOf final : AnyEstimator {
-  explicit FrameEstimatorOf(const Setup& setup) : estimator(rig_model(setup)), q(setup.num_channels()) {}
-  EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) override {
-    for (Eigen::Index i = 0; i < q.size(); ++i) q[i] = frame.q_T[i];
-    const ShapeEstimate e = estimator.track(q);
+  /// The filter steps on the samples' times (frame.sample_time_s).
+  EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) {
+    const int n = filter_ ? filter_->num_channels() : estimator_->num_channels();
+    const Eigen::Map<const Eigen::VectorXd> q(frame.q_T, n);
+    if (filter_) {
+      const FilterEstimate e = filter_->update(q, frame.sample_time_s);
+      out = to_message(e, 0, 0, 0);
+      return e.shape.status;
+    }
+    const ShapeEstimate e = estimator_->track(q);
     out = to_message(e, 0, 0, 0);
     return e.status;
   }
-  ShapeEstimator<N> estimator;
-  typename ShapeEstimator<N>::Channels q;
-};
 
-/// The filter steps on the samples' times (frame.sample_time_s).
-template <int N>
-struct FilterOf final : AnyEstimator {
-  explicit FilterOf(const Setup& setup) : filter(rig_model(setup)), q(setup.num_channels()) {}
-  EstimateStatus estimate(const EstimatorFrame& frame, shape_t& out) override {
-    for (Eigen::Index i = 0; i < q.size(); ++i) q[i] = frame.q_T[i];
-    const FilterEstimate e = filter.update(q, frame.sample_time_s);
-    out = to_message(e, 0, 0, 0);
-    return e.shape.status;
-  }
-  ShapeFilter<N> filter;
-  typename ShapeFilter<N>::Channels q;
+ private:
+  std::optional<AnyShapeEstimator> estimator_;
+  std::optional<AnyShapeFilter> filter_;
 };
-
-std::unique_ptr<AnyEstimator> make_estimator(const Setup& setup, bool filter) {
-  if (setup.num_channels() == 12) {
-    if (filter) return std::make_unique<FilterOf<12>>(setup);
-    return std::make_unique<FrameEstimatorOf<12>>(setup);
-  }
-  if (filter) return std::make_unique<FilterOf<Eigen::Dynamic>>(setup);
-  return std::make_unique<FrameEstimatorOf<Eigen::Dynamic>>(setup);
-}
 
 const char* sensor_status_name(int status) {
   switch (status) {
@@ -400,9 +387,9 @@ struct Server::Impl {
         lcm(l),
         channels(options.channel_prefix),
         log(options.log),
-        estimator(make_estimator(s, options.estimator == EstimatorKind::kFilter)),
+        estimator(std::make_unique<FrameEstimator>(s, options.estimator == EstimatorKind::kFilter)),
         per_frame(options.per_frame_channel && options.estimator == EstimatorKind::kFilter
-                      ? make_estimator(s, false)
+                      ? std::make_unique<FrameEstimator>(s, false)
                       : nullptr),
         q_T(static_cast<std::size_t>(s.num_channels())),
         sensor_map(setup_addresses(s)) {}
@@ -426,8 +413,8 @@ struct Server::Impl {
   std::uint64_t time_faults = 0;  // DATA frames whose board clock did not advance (board_clock_stalled)
 
   // --- worker only ---------------------------------------------------------
-  std::unique_ptr<AnyEstimator> estimator;  // what SHAPE carries
-  std::unique_ptr<AnyEstimator> per_frame;  // SHAPE_FRAME, when asked for beside the filter
+  std::unique_ptr<FrameEstimator> estimator;  // what SHAPE carries
+  std::unique_ptr<FrameEstimator> per_frame;  // SHAPE_FRAME, when asked for beside the filter
   std::vector<double> q_T;
   FrameRing::Batch batch;
   SensorMap sensor_map;

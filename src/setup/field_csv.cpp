@@ -54,10 +54,14 @@ std::string trim(const std::string& s) {
 
 }  // namespace
 
-std::string field_csv_header(int num_sensors, bool with_time) {
-  std::string header = with_time ? "t_s,phi_deg,psi_deg" : "phi_deg,psi_deg";
+std::string field_csv_header(int num_sensors, bool with_time, bool with_labels) {
+  std::string header = with_time ? "t_s" : "";
+  // The label columns are the constant-curvature model's (phi, psi).
+  if (with_labels) header += header.empty() ? "phi_deg,psi_deg" : ",phi_deg,psi_deg";
   for (int j = 0; j < num_sensors; ++j) {
-    for (const char* axis : {"x", "y", "z"}) header += ",s" + std::to_string(j) + "_" + axis + "_T";
+    for (const char* axis : {"x", "y", "z"}) {
+      header += (header.empty() ? "s" : ",s") + std::to_string(j) + "_" + axis + "_T";
+    }
   }
   return header;
 }
@@ -80,7 +84,7 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
   auto fail = [&](const std::string& what) {
     throw FieldCsvError(path + ": line " + std::to_string(line_number) + ": " + what);
   };
-  bool header_seen = false, with_time = false;
+  bool header_seen = false, with_time = false, with_labels = true;
   std::vector<FieldSample> samples;
   std::size_t bytes = 0;
   bool too_long = false;
@@ -95,12 +99,22 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
     const std::vector<std::string> cells = split(line);
     if (!header_seen) {
       header_seen = true;
-      with_time = trim(line) == field_csv_header(num_sensors, true);
-      if (!with_time && trim(line) != field_csv_header(num_sensors)) {
-        fail("header does not match the setup's " + std::to_string(num_sensors) + " sensors: expected '" +
-             field_csv_header(num_sensors) + "' (optionally with a first column t_s)");
+      // [t_s,][phi_deg,psi_deg,]s0_x_T,...: time and labels optional.
+      bool matched = false;
+      for (const bool time : {false, true}) {
+        for (const bool labels : {true, false}) {
+          if (!matched && trim(line) == field_csv_header(num_sensors, time, labels)) {
+            matched = true;
+            with_time = time;
+            with_labels = labels;
+          }
+        }
       }
-      columns = split(field_csv_header(num_sensors, with_time));
+      if (!matched) {
+        fail("header does not match the setup's " + std::to_string(num_sensors) + " sensors: expected '" +
+             field_csv_header(num_sensors) + "' (optionally with a first column t_s, and without phi_deg,psi_deg)");
+      }
+      columns = split(field_csv_header(num_sensors, with_time, with_labels));
       continue;
     }
     if (cells.size() != columns.size()) {
@@ -109,10 +123,11 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
     FieldSample sample;
     sample.line = line_number;
     sample.field_T.resize(3 * num_sensors);
-    const std::size_t first_field = with_time ? 3 : 2;
+    const std::size_t first_label = with_time ? 1 : 0;
+    const std::size_t first_field = first_label + (with_labels ? 2 : 0);
     for (std::size_t c = 0; c < cells.size(); ++c) {
       const std::string cell = trim(cells[c]);
-      const bool label = c + 2 >= first_field && c < first_field;  // phi_deg, psi_deg
+      const bool label = c >= first_label && c < first_field;  // phi_deg, psi_deg
       if (label && cell.empty()) continue;
       char* end = nullptr;
       errno = 0;
@@ -124,9 +139,9 @@ std::vector<FieldSample> read_field_csv(std::istream& file, const std::string& p
       if (with_time && c == 0) {
         if (!samples.empty() && !(value > *samples.back().t_s)) fail("column t_s: not after the previous row's");
         sample.t_s = value;
-      } else if (c + 2 == first_field) {
+      } else if (label && c == first_label) {
         sample.phi_deg = value;
-      } else if (c + 1 == first_field) {
+      } else if (label) {
         sample.psi_deg = value;
       } else {
         sample.field_T[static_cast<Eigen::Index>(c - first_field)] = value;  // NaN allowed: a missing reading

@@ -6,6 +6,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -13,6 +14,7 @@
 #include <sstream>
 #include <utility>
 
+#include "ballchain/any_estimator.hpp"
 #include "ballchain/atomic_file.hpp"
 #include "ballchain/channel_noise.hpp"
 #include "ballchain/constants.hpp"
@@ -30,6 +32,7 @@ RigModel rig_model(const Setup& setup) {
   RigModel rig;
   rig.chain = setup.chain;
   rig.world_T_base = setup.world_T_base;
+  rig.shape_model = setup.shape_model;
   rig.region_gains = setup.region_gains;
   rig.estimator = setup.estimator;
   const Eigen::VectorXd sigma = channel_sigma_T(setup);
@@ -221,8 +224,8 @@ ChainSpec read_chain(const Reader& in, const YAML::Node& node) {
   chain.num_balls = in.integer(in.required(node, "chain", "num_balls"), "chain.num_balls");
   if (chain.num_balls < 1) in.fail("chain.num_balls", "must be at least 1, got " + std::to_string(chain.num_balls));
   // Checked here, before the moments are allocated (2147483647 balls would not fit).
-  if (chain.num_balls > FieldModel::kMaxBalls) {
-    in.fail("chain.num_balls", "at most " + std::to_string(FieldModel::kMaxBalls) + " balls are supported, got " +
+  if (chain.num_balls > kMaxBalls) {
+    in.fail("chain.num_balls", "at most " + std::to_string(kMaxBalls) + " balls are supported, got " +
                                    std::to_string(chain.num_balls));
   }
   chain.ball_diameter_m = in.number(in.required(node, "chain", "ball_diameter_m"), "chain.ball_diameter_m");
@@ -337,8 +340,8 @@ void validate_setup(const Setup& setup, const std::string& source) {
   const Reader in(source);
   const ChainSpec& chain = setup.chain;
   if (chain.num_balls < 1) in.fail("chain.num_balls", "must be at least 1, got " + std::to_string(chain.num_balls));
-  if (chain.num_balls > FieldModel::kMaxBalls) {
-    in.fail("chain.num_balls", "at most " + std::to_string(FieldModel::kMaxBalls) + " balls are supported, got " +
+  if (chain.num_balls > kMaxBalls) {
+    in.fail("chain.num_balls", "at most " + std::to_string(kMaxBalls) + " balls are supported, got " +
                                    std::to_string(chain.num_balls));
   }
   if (!(chain.ball_diameter_m > 0.0)) in.fail("chain.ball_diameter_m", "must be positive");
@@ -390,7 +393,7 @@ void validate_setup(const Setup& setup, const std::string& source) {
   }
   // The dipole model is singular at a ball centre and meaningless inside a
   // ball: no sensor may be within a ball for any shape of the workspace.
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const double radius_m = 0.5 * chain.ball_diameter_m;
   for (int i_psi = 0; i_psi <= 12; ++i_psi) {
     for (int i_phi = 0; i_phi < (i_psi == 0 ? 1 : 24); ++i_phi) {
@@ -452,10 +455,21 @@ Setup parse_setup(const std::string& yaml_text, const std::string& source) {
 namespace {
 
 Setup read_setup(const Reader& in, const YAML::Node& root, const std::string& source) {
-  in.expect_map(root, "", {"name", "chain", "world_T_base", "sensors", "settings", "estimator", "region_gains"});
+  in.expect_map(root, "",
+                {"name", "chain", "shape_model", "world_T_base", "sensors", "settings", "estimator", "region_gains"});
   Setup setup;
   setup.name = root["name"] ? in.text(root["name"], "name") : std::string();
   setup.chain = read_chain(in, in.required(root, "", "chain"));
+  if (root["shape_model"]) {
+    in.expect_map(root["shape_model"], "shape_model", {"type"});
+    setup.shape_model.type = in.text(in.required(root["shape_model"], "shape_model", "type"), "shape_model.type");
+    const std::vector<std::string> known = shipped_shape_models();
+    if (std::find(known.begin(), known.end(), setup.shape_model.type) == known.end()) {
+      std::string list;
+      for (const std::string& id : known) list += (list.empty() ? "" : ", ") + id;
+      in.fail("shape_model.type", "unknown model '" + setup.shape_model.type + "' (known: " + list + ")");
+    }
+  }
 
   const YAML::Node base = in.required(root, "", "world_T_base");
   in.expect_map(base, "world_T_base", {"position_m", "rotation"});
@@ -528,6 +542,10 @@ std::string setup_to_yaml(const Setup& setup) {
   emit_vector(out, Eigen::Map<const Eigen::VectorXd>(setup.chain.moment_Am2.data(),
                                                      static_cast<Eigen::Index>(setup.chain.moment_Am2.size())));
   out << YAML::EndMap;
+  if (setup.shape_model.type != ShapeModelSpec().type) {
+    out << YAML::Key << "shape_model" << YAML::Value << YAML::BeginMap;
+    out << YAML::Key << "type" << YAML::Value << setup.shape_model.type << YAML::EndMap;
+  }
   out << YAML::Key << "world_T_base" << YAML::Value << YAML::BeginMap;
   out << YAML::Key << "position_m" << YAML::Value;
   emit_vector(out, setup.world_T_base.translation());

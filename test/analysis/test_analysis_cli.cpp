@@ -367,7 +367,7 @@ TEST(RangesCli, NanInfAndOutOfRangeNumbersAreRefused) {
   // Labels of 1e308 or psi 1000 are not shapes.
   const std::string csv = temp_path("bad_labels.csv");
   const ballchain::Setup setup = load_setup(kConfigI);
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   for (const std::pair<double, double>& label : {std::pair<double, double>{1e308, 30.0}, {0.0, 1000.0}, {0.0, -1.0}}) {
     write_field_csv(csv, {{0.0, 30.0, model.field_T(gamma_from_phi_psi(0.0, 30 * kDeg)), 0, std::nullopt},
                           {label.first, label.second, model.field_T(gamma_from_phi_psi(0.0, 30 * kDeg)), 0, std::nullopt}},

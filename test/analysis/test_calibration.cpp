@@ -84,8 +84,8 @@ struct HeldOut {
 HeldOut held_out(const Setup& setup, const SimulatedRig& rig, int shapes, int frames, std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> phi(-kPi, kPi), u(0.0, 1.0);
-  ShapeEstimator<> estimator(rig_model(setup));
-  const FieldModel truth(rig_model(rig.truth()));
+  CcShapeEstimator<> estimator(rig_model(setup));
+  const CcFieldModel truth(rig_model(rig.truth()));
   const double L = setup.chain.length_m();
   HeldOut h;
   for (int i = 0; i < shapes; ++i) {
@@ -127,7 +127,7 @@ TEST(Tare, RecoversTheBackgroundToTheNoiseOfTheMean) {
 
 TEST(RegionGains, AreTheInverseOfTheMaximumDeviationPerChannel) {
   const ballchain::Setup setup = config_I();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d g1 = gamma_from_phi_psi(0, 60 * kDeg), g2 = gamma_from_phi_psi(90 * kDeg, 30 * kDeg);
   std::vector<LabelledFrame> frames;
   Eigen::VectorXd d1 = Eigen::VectorXd::LinSpaced(12, 1e-6, 12e-6), d2 = Eigen::VectorXd::Constant(12, 2e-6);
@@ -148,7 +148,7 @@ TEST(RegionGains, AreTheInverseOfTheMaximumDeviationPerChannel) {
 
 TEST(RegionGains, AChannelNeverReadAtAShapeIsDroppedNotTrustedMost) {
   const ballchain::Setup setup = config_I();
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d g1 = gamma_from_phi_psi(0, 60 * kDeg), g2 = gamma_from_phi_psi(90 * kDeg, 30 * kDeg);
   const Eigen::VectorXd d = Eigen::VectorXd::Constant(12, 3e-6);
   std::vector<LabelledFrame> frames{{g1, model.field_T(g1) + d}, {g1, model.field_T(g1) - d}, {g2, model.field_T(g2) + d}};
@@ -282,7 +282,7 @@ double rotation_angle(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
 // RMS over all finite channels of q_meas - offset - q(gamma), from the setup
 // alone: what identify_model's residual report must equal.
 double data_rms_T(const Setup& setup, const std::vector<LabelledFrame>& frames) {
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   double sum2 = 0.0;
   int count = 0;
   for (const LabelledFrame& f : frames) {

@@ -40,7 +40,7 @@ TEST(Observability, GridCoversBothEndsInPsiMajorOrder) {
 
 TEST(Observability, ChiMatchesANumericJacobian) {
   const ballchain::Setup setup = paper("paper_config_II.yaml");
-  const FieldModel model(rig_model(setup));
+  const CcFieldModel model(rig_model(setup));
   for (const Eigen::Vector2d& gamma : {Eigen::Vector2d(0.3, -1.2), Eigen::Vector2d(-2.0, 0.5)}) {
     Eigen::MatrixX2d J(model.num_channels(), 2);
     const double h = 1e-6;

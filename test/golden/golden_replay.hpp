@@ -46,7 +46,7 @@ inline std::string estimates_path(const std::string& kind) { return data_dir() +
 inline Row row_of(double t_s, const ShapeEstimate& e, int filter_status) {
   Row r;
   r.t_s = t_s;
-  r.gamma = e.gamma;
+  r.gamma = e.params;
   r.tip_m = e.tip_m;
   r.tip_std_m = e.tip_cov_m2.diagonal().cwiseMax(0.0).cwiseSqrt();
   r.status = static_cast<int>(e.status);
@@ -63,7 +63,7 @@ struct Estimates {
 inline Estimates estimate(const Setup& setup, const std::vector<FieldSample>& frames) {
   using Channels = Eigen::Matrix<double, 12, 1>;
   const RigModel rig = rig_model(setup);
-  ShapeEstimator<12> estimator(rig);
+  CcShapeEstimator<12> estimator(rig);
   std::vector<Channels> q(frames.size());
   std::vector<double> t(frames.size());
   Estimates out;
@@ -73,7 +73,7 @@ inline Estimates estimate(const Setup& setup, const std::vector<FieldSample>& fr
     out.track.push_back(row_of(t[k], estimator.track(q[k]), -1));
   }
   std::vector<FilterEstimate> filtered;
-  const std::vector<FilterEstimate> smoothed = filter_and_smooth<12>(rig, q, t, FilterOptions(), &filtered);
+  const std::vector<FilterEstimate> smoothed = filter_and_smooth<ballchain::ConstantCurvature, 12>(rig, q, t, FilterOptions(), &filtered);
   for (std::size_t k = 0; k < frames.size(); ++k) {
     out.filter.push_back(row_of(t[k], filtered[k].shape, static_cast<int>(filtered[k].status)));
     out.smooth.push_back(row_of(t[k], smoothed[k].shape, -1));

@@ -5,7 +5,10 @@
 
 #include <lcm/lcm-cpp.hpp>
 
+#include <cmath>
+
 #include "ballchain/lcm/convert.hpp"
+#include "ballchain/shape_filter.hpp"
 #include "ballchain/setup.hpp"
 
 namespace {
@@ -72,7 +75,7 @@ TEST(LcmConvert, StatusCarriesSaturatedSamples) {
 
 TEST(LcmConvert, TruthShapeHasTheModelsBallsAndTip) {
   const ballchain::Setup setup = ballchain::load_setup(std::string(BALLCHAIN_CALIB_DIR) + "/paper_config_I.yaml");
-  const ballchain::FieldModel model(rig_model(setup));
+  const ballchain::CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.5, 1.0);
   ::lcm::LCM lcm("memq://");
   Sink sink;
@@ -92,10 +95,46 @@ TEST(LcmConvert, TruthShapeHasTheModelsBallsAndTip) {
     EXPECT_DOUBLE_EQ(s.tip_m[a], tip[a]);
     EXPECT_DOUBLE_EQ(s.ball_m[9][a], tip[a]);
   }
+  // The model and its parameters: truth is CC's gamma, exactly known.
+  EXPECT_EQ(s.model, "constant_curvature");
+  ASSERT_EQ(s.num_params, 2);
+  EXPECT_EQ(s.params[0], gamma.x());
+  EXPECT_EQ(s.params[1], gamma.y());
+  EXPECT_EQ(s.params_std[0], 0.0);
+  EXPECT_EQ(s.params_rate[1], 0.0);
   // Config I, straight down from 150 mm: ball 1 is one diameter below p0.
   const ballchain::shape_t straight = ballchain::lcm::truth_message(model, Eigen::Vector2d::Zero(), 0, 0);
   EXPECT_NEAR(straight.ball_m[0][2], 0.150 - 0.00635, 1e-12);
   EXPECT_NEAR(straight.tip_m[2], 0.150 - 0.0635, 1e-12);
+}
+
+TEST(LcmConvert, AFilterEstimateCarriesItsParametersTheirSpreadAndRates) {
+  const ballchain::RigModel rig = rig_model(ballchain::load_setup(std::string(BALLCHAIN_CALIB_DIR) + "/paper_config_I.yaml"));
+  const ballchain::CcFieldModel model(rig);
+  ballchain::CcShapeFilter<12> filter(rig);
+  ballchain::FilterEstimate f;
+  for (int k = 0; k < 20; ++k) {
+    const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.5, 1.0 + 0.01 * k);
+    Eigen::Matrix<double, 12, 1> q = model.field_T(gamma);
+    for (int j = 0; j < 4; ++j) q.segment<3>(3 * j) += rig.sensors[j].offset_T;
+    f = filter.update(q, 0.002 * k);
+  }
+  ASSERT_TRUE(f.shape.covariance_known);
+  const ballchain::shape_t m = ballchain::lcm::to_message(f, 0, 0, 0);
+  EXPECT_EQ(m.model, "constant_curvature");
+  ASSERT_EQ(m.num_params, 2);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(m.params[i], f.shape.params[i]);
+    EXPECT_EQ(m.gamma[i], f.shape.params[i]);
+    EXPECT_DOUBLE_EQ(m.params_std[i], std::sqrt(f.shape.params_cov(i, i)));
+    EXPECT_EQ(m.params_rate[i], f.params_rate[i]);
+    EXPECT_EQ(m.gamma_rate[i], f.params_rate[i]);
+  }
+  EXPECT_GT(std::hypot(m.params_rate[0], m.params_rate[1]), 1.0);  // psi rises at 5 rad/s
+  // An unknown covariance goes out as -1, never a number that reads as certain.
+  ballchain::ShapeEstimate unknown = f.shape;
+  unknown.covariance_known = false;
+  EXPECT_EQ(ballchain::lcm::to_message(unknown, 0, 0, 0).params_std[0], -1.0);
 }
 
 }  // namespace

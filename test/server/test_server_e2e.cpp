@@ -502,7 +502,7 @@ TEST_F(ServerE2E, TheSlowestSettingRunsEndToEndOnTheFirmwareInSimavr) {
   EXPECT_NE(err.find("board confirms the setup's sensor settings"), std::string::npos) << err;
   EXPECT_NE(tool_err.find(" 0 datasheet violations by the firmware"), std::string::npos) << tool_err;
   const ballchain::Setup setup = ballchain::load_setup(setup_path_);
-  const ballchain::FieldModel model(ballchain::rig_model(setup));
+  const ballchain::CcFieldModel model(ballchain::rig_model(setup));
   const Eigen::Vector3d tip = model.tip_m(ballchain::gamma_from_phi_psi(30 * ballchain::kRadPerDeg,
                                                                         60 * ballchain::kRadPerDeg));
   int converged = 0;
@@ -644,7 +644,7 @@ TEST_F(ServerE2E, NonexistentDeviceIsOneClearLineAndExitCode1) {
 }
 
 /// A four-sensor raw_field_t of the model at `gamma`, seq `i`, 2 ms apart.
-ballchain::raw_field_t raw_at(const ballchain::FieldModel& model, const Eigen::Vector2d& gamma, int i) {
+ballchain::raw_field_t raw_at(const ballchain::CcFieldModel& model, const Eigen::Vector2d& gamma, int i) {
   const Eigen::VectorXd q = model.field_T(gamma);
   ballchain::raw_field_t raw;
   raw.utime = 1000000 + 2000 * i;
@@ -671,7 +671,7 @@ TEST_F(ServerE2E, BadUsageAndBadSetupExitWith2) {
 /// (seq % 10 == 5) has sensor 0 saturated.
 std::vector<Eigen::Vector3d> write_raw_log(const std::string& log_path, const std::string& channel) {
   const ballchain::Setup setup = ballchain::load_setup(kSetup);
-  const ballchain::FieldModel model(rig_model(setup));
+  const ballchain::CcFieldModel model(rig_model(setup));
   std::vector<Eigen::Vector3d> tips;
   ::lcm::LogFile log(log_path, "w");
   EXPECT_TRUE(log.good());
@@ -989,7 +989,7 @@ void write_event(::lcm::LogFile& log, ballchain::raw_field_t& raw, std::int64_t 
 // status 3 and finite fields was used in replay (live, it is NaN).
 TEST_F(ServerE2E, ReplaySkipsAndCountsMalformedEventsAndNeverUsesAFlaggedSample) {
   const ballchain::Setup setup = ballchain::load_setup(kSetup);
-  const ballchain::FieldModel model(rig_model(setup));
+  const ballchain::CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.3, 0.8);
   const std::string log_path = dir_ + "/raw.lcmlog";
   {
@@ -1043,7 +1043,7 @@ TEST_F(ServerE2E, ReplaySkipsAndCountsMalformedEventsAndNeverUsesAFlaggedSample)
 // deaf to SIGINT.
 TEST_F(ServerE2E, ReplayPacingNeverHangsAndAlwaysHonoursSigint) {
   const ballchain::Setup setup = ballchain::load_setup(kSetup);
-  const ballchain::FieldModel model(rig_model(setup));
+  const ballchain::CcFieldModel model(rig_model(setup));
   const Eigen::Vector2d gamma = ballchain::gamma_from_phi_psi(0.3, 0.8);
   const std::string jump_log = dir_ + "/jump.lcmlog", slow_log = dir_ + "/slow.lcmlog";
   {

@@ -292,7 +292,7 @@ class BoardRig {
 
   RigOptions options;
   Setup setup;
-  FieldModel model;
+  CcFieldModel model;
   std::unique_ptr<ChainFieldSource> field;
   std::unique_ptr<SimavrBoard> board;
   std::vector<uint8_t> buffer = std::vector<uint8_t>(BALLCHAIN_WIRE_MAX_PAYLOAD);

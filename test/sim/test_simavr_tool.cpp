@@ -146,7 +146,7 @@ TEST(SimavrTool, SweepBendsTheChainLikeBallchainSim) {
                           " --trajectory sweep --sweep-period-s 2 --noise-uT 0.5 --duration-s 2.6";
   const ballchain::Setup setup = ballchain::load_setup(setup_path);
   ASSERT_EQ(setup.num_sensors(), 4);
-  ballchain::ShapeEstimator<12> estimator(ballchain::rig_model(setup));
+  ballchain::CcShapeEstimator<12> estimator(ballchain::rig_model(setup));
 
   RunningTool tool;
   ASSERT_NO_FATAL_FAILURE(start_tool(cmd, &tool));
@@ -196,10 +196,11 @@ TEST(SimavrTool, SweepBendsTheChainLikeBallchainSim) {
       const ballchain::ShapeEstimate e = estimator.track(q);
       if (!e.usable()) continue;
       ++estimated;
-      psi_min = std::min(psi_min, e.psi_rad);
-      psi_max = std::max(psi_max, e.psi_rad);
+      const double psi = ballchain::psi_from_gamma(e.params);
+      psi_min = std::min(psi_min, psi);
+      psi_max = std::max(psi_max, psi);
       const double psi_true = ballchain::sim::sweep_gamma(t_sum_s / 4, kPeriod_s).norm();
-      psi_err_deg.push_back(std::abs(e.psi_rad - psi_true) / kDeg);
+      psi_err_deg.push_back(std::abs(psi - psi_true) / kDeg);
     }
   }
   kill(pid, SIGTERM);

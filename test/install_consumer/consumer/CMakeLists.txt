@@ -2,7 +2,8 @@
 cmake_minimum_required(VERSION 3.22)
 project(ballchain_consumer LANGUAGES C CXX)
 # An outside project against the installed package: every component, and the
-# README's library example (README_SNIPPET, extracted by run.cmake).
+# README's library example (README_SNIPPET) and docs/shape_models.md's
+# (SHAPE_MODEL_SNIPPET), extracted by run.cmake.
 set(CMAKE_CXX_STANDARD 17)
 set(components model setup simulation calibration analysis core wire io)
 if(WITH_LCM)
@@ -19,3 +20,5 @@ if(WITH_LCM)
 endif()
 add_executable(readme_snippet ${README_SNIPPET})
 target_link_libraries(readme_snippet PRIVATE ballchain::model ballchain::setup)
+add_executable(shape_model_snippet ${SHAPE_MODEL_SNIPPET})
+target_link_libraries(shape_model_snippet PRIVATE ballchain::model ballchain::setup)

@@ -28,7 +28,7 @@ int main() {
   check(ballchain::calib_dir() == CALIB_DIR, "calib_dir() is the installed share/ballchain/calib");
   const ballchain::Setup setup = ballchain::load_setup(ballchain::calib_file("paper_config_I.yaml"));
   // model: Config I's chain points down from 150 mm, L = 63.5 mm.
-  const ballchain::FieldModel model(ballchain::rig_model(setup));
+  const ballchain::CcFieldModel model(ballchain::rig_model(setup));
   check(std::abs(model.tip_m(Eigen::Vector2d::Zero()).z() - (0.150 - setup.chain.length_m())) < 1e-12, "model tip");
   // simulation + calibration: a tare of a noiseless rig finds its background.
   ballchain::Setup truth = setup;

@@ -47,7 +47,7 @@ struct ObservabilityPoint {
 };
 
 /// chi of J_q_gamma at gamma, in [0, 1].
-double observability_chi(const FieldModel& model, const Eigen::Vector2d& gamma);
+double observability_chi(const CcFieldModel& model, const Eigen::Vector2d& gamma);
 
 /// phi over [-180, 180] and psi over [0, 180] deg, both ends included (the
 /// last step is shortened when the step does not divide the range). Rows in
@@ -262,7 +262,7 @@ struct SettingsResult {
 
 /// Every (OSR, DIG_FILT) allowed at HALLCONF 0xC (29 of 32), applied to
 /// every sensor (each keeps its GAIN_SEL and RES), on the setup's true
-/// model (FieldModel, no rig errors): seeded, the same motions for every
+/// model (CcFieldModel, no rig errors): seeded, the same motions for every
 /// setting. Throws std::invalid_argument for options out of range.
 SettingsResult predict_settings(const Setup& setup, const SettingsOptions& options);
 

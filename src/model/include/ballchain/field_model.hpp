@@ -1,44 +1,56 @@
 // SPDX-License-Identifier: BSD-3-Clause
 #pragma once
-// Measurement model of a ball chain seen by a sensor array:
+// Measurement model of a ball chain seen by a sensor array, for any shape
+// model M (shape_model.hpp):
 //
-//   q(gamma) = (q_1; ...; q_m) in R^(3m),  q_j = world_R_sensor_j^T B_j,
+//   q(x) = (q_1; ...; q_m) in R^(3m),  q_j = world_R_sensor_j^T B_j,
 //   B_j = sum_k dipole_field(p_sj - p_k, mu_k t_k),
-//   t_k = R_B u_k(gamma),  p_k = p0 + d sum_{i<=k} t_i,
 //
-// and its analytic Jacobian J_q_gamma = dq/dgamma (3m x 2). Chain rule:
-// dB = J_B_r (-dp_k) + J_B_m (mu_k dt_k), accumulated ball by ball, so an
-// evaluation needs no storage beyond its outputs and never allocates when
-// they are fixed-size or preallocated. Templated on the scalar of gamma so
-// ceres::Jet can check the Jacobian. See docs/design.md section 1.
+// with the balls' centres p_k and tangents t_k from M's walk, and its
+// analytic Jacobian J_q_x = dq/dx (3m x kDim). Chain rule:
+// dB = J_B_r (-dp_k) + J_B_m (mu_k dt_k), accumulated ball by ball. The balls
+// go through a fixed chunk of kBallChunk on the stack (its size grows with
+// kDim, not with the chain), so an evaluation needs no storage beyond its
+// outputs and never allocates when they are fixed-size or preallocated.
+// Templated on the scalar of x so ceres::Jet can check the Jacobian.
+// FieldModel<ConstantCurvature> (CcFieldModel) is the paper's model.
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
-#include "ballchain/chain_kinematics.hpp"
 #include "ballchain/dipole.hpp"
+#include "ballchain/models/constant_curvature.hpp"
 #include "ballchain/optional_jacobian.hpp"
 #include "ballchain/rig_model.hpp"
+#include "ballchain/shape_model.hpp"
 
 namespace ballchain {
 
+template <typename M = ConstantCurvature>
 class FieldModel {
-  template <typename T>
-  using Jacobian3x2 = Eigen::Matrix<T, 3, 2, Eigen::RowMajor>;
+  static_assert(check_shape_model<M>());
 
  public:
+  using ShapeModel = M;
+  static constexpr int kDim = M::kDim;
+  using Params = typename M::Params;
+  template <typename T>
+  using ParamsT = Eigen::Matrix<T, kDim, 1>;
+
   /// The chain, the base and the sensors' poses of `rig` (its offsets,
-  /// noise and options are the estimator's business).
-  explicit FieldModel(const RigModel& rig)
-      : num_balls_(rig.chain.num_balls),
+  /// noise and options are the estimator's business); the shape model built
+  /// from the rig, or the one given.
+  explicit FieldModel(const RigModel& rig) : FieldModel(rig, M(rig)) {}
+  FieldModel(const RigModel& rig, M model)
+      : shape_(std::move(model)),
+        num_balls_(rig.chain.num_balls),
         ball_diameter_m_(rig.chain.ball_diameter_m),
         moment_Am2_(rig.chain.moment_Am2),
-        world_R_base_(rig.world_T_base.linear()),
-        world_p_base_m_(rig.world_T_base.translation()),
         world_p_sensor_m_(3, rig.num_sensors()),
         world_R_sensor_(rig.sensors.size()) {
     // Unvalidated rigs too (a RigModel built in code): evaluate() keeps the
@@ -63,124 +75,151 @@ class FieldModel {
         throw std::invalid_argument("FieldModel: a sensor pose is not finite");
       }
     }
+    if (shape_.num_balls() != num_balls_) {
+      throw std::invalid_argument(std::string("FieldModel: the shape model ") + M::info().id + " has " +
+                                  std::to_string(shape_.num_balls()) + " balls, the chain " + std::to_string(num_balls_));
+    }
     for (int j = 0; j < rig.num_sensors(); ++j) {
       world_p_sensor_m_.col(j) = rig.sensors[j].world_p_sensor_m;
       world_R_sensor_[j] = rig.sensors[j].world_R_sensor;
     }
   }
 
+  const M& shape_model() const { return shape_; }
   int num_balls() const { return num_balls_; }
   int num_sensors() const { return static_cast<int>(world_R_sensor_.size()); }
   int num_channels() const { return 3 * num_sensors(); }
   double chain_length_m() const { return num_balls_ * ball_diameter_m_; }
 
-  /// q(gamma) into q_T (3m rows), and J_q_gamma (3m x 2) when wanted
+  /// q(x) into q_T (3m rows), and J_q_x (3m x kDim) when wanted
   /// (OptionalJacobian: `J`, `&J` or nothing; a dynamic J is sized, a fixed
-  /// one must be 3m x 2).
+  /// one must be 3m x kDim).
   template <typename T, typename DerivedQ>
-  void evaluate(const Vector2<T>& gamma, Eigen::MatrixBase<DerivedQ>& q_T,
-                OptionalJacobian<Eigen::Dynamic, 2, typename detail::NonDeduced<T>::type> J_q_gamma = {}) const {
+  void evaluate(const ParamsT<T>& x, Eigen::MatrixBase<DerivedQ>& q_T,
+                OptionalJacobian<Eigen::Dynamic, kDim, typename detail::NonDeduced<T>::type> J_q_x = {}) const {
     if (q_T.rows() != num_channels() || q_T.cols() != 1) {
       throw std::invalid_argument("FieldModel::evaluate: q_T has " + std::to_string(q_T.rows()) + " rows, the rig " +
                                   std::to_string(num_channels()) + " channels");
     }
-    // Pass 1: ball centres and moments (and their gamma derivatives), on the
-    // stack. Pass 2: per sensor, the sum over balls in registers.
-    BallState<T> balls[kMaxBalls];
-    using JacobianMap = typename OptionalJacobian<Eigen::Dynamic, 2, T>::Map;
-    const bool with_jacobian = static_cast<bool>(J_q_gamma);
-    JacobianMap J = with_jacobian ? J_q_gamma.prepare(num_channels(), 2)
-                                  : JacobianMap(nullptr, 0, 2, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>(1, 1));
-    ball_states(gamma, with_jacobian, balls);
-    for (int j = 0; j < num_sensors(); ++j) {
-      const Vector3<T> p_s = world_p_sensor_m_.col(j).cast<T>();
-      Vector3<T> B = Vector3<T>::Zero();
-      Jacobian3x2<T> dB = Jacobian3x2<T>::Zero();
-      for (int k = 0; k < num_balls_; ++k) {
-        const BallState<T>& ball = balls[k];
-        const Vector3<T> r = p_s - ball.p;
-        const DipoleTerms<T> terms = dipole_terms(r, ball.m);
-        B += dipole_field_unscaled(terms, r, ball.m);
-        // dB = J_B_r (-dp) + J_B_m dm, both gamma columns at once.
-        if (with_jacobian) add_dipole_jacobian_unscaled(terms, r, ball.m, ball.minus_dp, ball.dm, dB);
+    using JacobianMap = typename OptionalJacobian<Eigen::Dynamic, kDim, T>::Map;
+    const bool with_jacobian = static_cast<bool>(J_q_x);
+    JacobianMap J = with_jacobian ? J_q_x.prepare(num_channels(), kDim)
+                                  : JacobianMap(nullptr, 0, kDim, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>(1, 1));
+    // The walk fills a chunk of balls; each full chunk (and the last) is
+    // summed into every sensor's world-frame field, the per-sensor sum over
+    // the chunk in registers. Rotated into the sensor frames, with the
+    // mu0/(4 pi) factor, once at the end.
+    BallState<T> chunk[kBallChunk];
+    int in_chunk = 0;
+    bool first_chunk = true;
+    auto flush = [&]() {
+      for (int j = 0; j < num_sensors(); ++j) {
+        const Vector3<T> p_s = world_p_sensor_m_.col(j).cast<T>();
+        Vector3<T> B = Vector3<T>::Zero();
+        JacobianRows<T> dB = JacobianRows<T>::Zero();
+        for (int c = 0; c < in_chunk; ++c) {
+          const BallState<T>& ball = chunk[c];
+          const Vector3<T> r = p_s - ball.p;
+          const DipoleTerms<T> terms = dipole_terms(r, ball.m);
+          B += dipole_field_unscaled(terms, r, ball.m);
+          // dB = J_B_r (-dp) + J_B_m dm, all kDim columns at once.
+          if (with_jacobian) add_dipole_jacobian_unscaled(terms, r, ball.m, ball.minus_dp, ball.dm, dB);
+        }
+        if (first_chunk) {
+          q_T.template segment<3>(3 * j) = B;
+          if (with_jacobian) J.template block<3, kDim>(3 * j, 0) = dB;
+        } else {
+          q_T.template segment<3>(3 * j) += B;
+          if (with_jacobian) J.template block<3, kDim>(3 * j, 0) += dB;
+        }
       }
-      // World frame -> sensor frame, and the mu0/(4 pi) factor once.
+      first_chunk = false;
+      in_chunk = 0;
+    };
+    shape_.walk(x, with_jacobian, [&](int k, const BallPoint<T, kDim>& point) {
+      const T mu = T(moment_Am2_[k - 1]);
+      BallState<T>& ball = chunk[in_chunk++];
+      ball.p = point.p;
+      ball.m = mu * point.t;
+      if (with_jacobian) {
+        ball.minus_dp = -point.J_p_x;
+        ball.dm = mu * point.J_t_x;
+      }
+      if (in_chunk == kBallChunk) flush();
+    });
+    if (in_chunk > 0 || first_chunk) flush();
+    // World frame -> sensor frame, and the mu0/(4 pi) factor once.
+    for (int j = 0; j < num_sensors(); ++j) {
       const Matrix3<T> sensor_R_world = T(kMu0Over4Pi) * world_R_sensor_[j].transpose().cast<T>();
+      const Vector3<T> B = q_T.template segment<3>(3 * j);
       q_T.template segment<3>(3 * j) = sensor_R_world * B;
-      if (with_jacobian) J.template block<3, 2>(3 * j, 0) = sensor_R_world * dB;
+      if (with_jacobian) {
+        const JacobianRows<T> dB = J.template block<3, kDim>(3 * j, 0);
+        J.template block<3, kDim>(3 * j, 0) = sensor_R_world * dB;
+      }
     }
   }
 
-  /// Convenience (allocates): q(gamma), and J_q_gamma when wanted.
-  Eigen::VectorXd field_T(const Eigen::Vector2d& gamma, OptionalJacobian<Eigen::Dynamic, 2> J_q_gamma = {}) const {
+  /// Convenience (allocates): q(x), and J_q_x when wanted.
+  Eigen::VectorXd field_T(const Params& x, OptionalJacobian<Eigen::Dynamic, kDim> J_q_x = {}) const {
     Eigen::VectorXd q(num_channels());
-    evaluate(gamma, q, J_q_gamma);
+    evaluate(x, q, J_q_x);
     return q;
   }
 
   /// Ball centres p_1..p_n in world coordinates (3 x n); the tip is the last.
   /// Resizes `p` (no allocation when its capacity is fixed, as in ShapeEstimate).
-  /// With J_tip_gamma, also the tip's Jacobian (3 x 2), in the same pass.
+  /// With J_tip_x, also the tip's Jacobian (3 x kDim), in the same pass.
   template <typename Derived>
-  void ball_positions_m(const Eigen::Vector2d& gamma, Eigen::PlainObjectBase<Derived>& p,
-                        OptionalJacobian<3, 2> J_tip_gamma = {}) const {
+  void ball_positions_m(const Params& x, Eigen::PlainObjectBase<Derived>& p, OptionalJacobian<3, kDim> J_tip_x = {}) const {
     p.resize(3, num_balls_);
-    const bool with_jacobian = static_cast<bool>(J_tip_gamma);
-    walk_chain<double>(gamma, num_balls_, ball_diameter_m_, world_R_base_, with_jacobian,
-                       [&](int k, const ChainPoint<double>& point) {
-                         p.col(k - 1) = world_p_base_m_ + point.c;
-                         if (with_jacobian && k == num_balls_) J_tip_gamma.prepare(3, 2) = point.dc_gamma;
-                       });
+    const bool with_jacobian = static_cast<bool>(J_tip_x);
+    shape_.walk(x, with_jacobian, [&](int k, const BallPoint<double, kDim>& point) {
+      p.col(k - 1) = point.p;
+      if (with_jacobian && k == num_balls_) J_tip_x.prepare(3, kDim) = point.J_p_x;
+    });
   }
-  Eigen::Matrix3Xd ball_positions_m(const Eigen::Vector2d& gamma) const {
+  Eigen::Matrix3Xd ball_positions_m(const Params& x) const {
     Eigen::Matrix3Xd p;
-    ball_positions_m(gamma, p);
+    ball_positions_m(x, p);
     return p;
   }
 
-  /// Tip p_n in world coordinates, and optionally J_tip_gamma (3 x 2).
-  Eigen::Vector3d tip_m(const Eigen::Vector2d& gamma, OptionalJacobian<3, 2> J_tip_gamma = {}) const {
-    Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::ColMajor, 3, kMaxBalls> balls;  // no heap
-    ball_positions_m(gamma, balls, J_tip_gamma);
+  /// Tip p_n in world coordinates, and optionally J_tip_x (3 x kDim).
+  Eigen::Vector3d tip_m(const Params& x, OptionalJacobian<3, kDim> J_tip_x = {}) const {
+    Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::ColMajor, 3, ballchain::kMaxBalls> balls;  // no heap
+    ball_positions_m(x, balls, J_tip_x);
     return balls.col(num_balls_ - 1);
   }
 
   /// Chains longer than this are rejected by validate_setup and by the
-  /// constructor (stack buffers).
-  static constexpr int kMaxBalls = 128;
+  /// constructor (fixed-capacity ball arrays).
+  static constexpr int kMaxBalls = ballchain::kMaxBalls;
+  /// Balls summed per pass over the sensors (stack: kBallChunk ball states).
+  static constexpr int kBallChunk = 8;
 
  private:
+  // Row-major 3 x kDim: with kDim = 2 each line of the Jacobian kernel is
+  // one 2-wide SIMD operation.
+  template <typename T>
+  using JacobianRows = Eigen::Matrix<T, 3, kDim, kDim == 1 ? Eigen::ColMajor : Eigen::RowMajor>;
   template <typename T>
   struct BallState {
-    Vector3<T> p;                     // centre, world, m
-    Vector3<T> m;                     // moment, world, A m^2
-    Jacobian3x2<T> minus_dp;  // -dp/dgamma
-    Jacobian3x2<T> dm;        // dm/dgamma
+    Vector3<T> p;              // centre, world, m
+    Vector3<T> m;              // moment, world, A m^2
+    JacobianRows<T> minus_dp;  // -dp/dx
+    JacobianRows<T> dm;        // dm/dx
   };
 
-  template <typename T>
-  void ball_states(const Vector2<T>& gamma, bool with_jacobian, BallState<T>* balls) const {
-    const Vector3<T> p_base = world_p_base_m_.cast<T>();
-    walk_chain<T>(gamma, num_balls_, ball_diameter_m_, world_R_base_.cast<T>(), with_jacobian,
-                  [&](int k, const ChainPoint<T>& point) {
-                    const T mu = T(moment_Am2_[k - 1]);
-                    BallState<T>& ball = balls[k - 1];
-                    ball.p = p_base + point.c;
-                    ball.m = mu * point.t;
-                    if (with_jacobian) {
-                      ball.minus_dp = -point.dc_gamma;
-                      ball.dm = mu * point.dt_gamma;
-                    }
-                  });
-  }
-
+  M shape_;
   int num_balls_;
   double ball_diameter_m_;
   std::vector<double> moment_Am2_;
-  Eigen::Matrix3d world_R_base_;
-  Eigen::Vector3d world_p_base_m_;
   Eigen::Matrix3Xd world_p_sensor_m_;
   std::vector<Eigen::Matrix3d> world_R_sensor_;
 };
+
+/// The paper's model: one constant-curvature section, parameters gamma.
+using CcFieldModel = FieldModel<ConstantCurvature>;
 
 }  // namespace ballchain

@@ -8,6 +8,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <string>
 #include <vector>
 
 #include "ballchain/estimator_options.hpp"
@@ -42,8 +43,16 @@ struct SensorModel {
   Eigen::Vector3d sigma_T = Eigen::Vector3d::Constant(1e-6);
 };
 
+/// Which shape model the rig's chain follows (docs/shape_models.md): the
+/// setup's optional `shape_model:` block; absent, constant curvature.
+struct ShapeModelSpec {
+  /// A ShapeModelInfo id: "constant_curvature" (the one the library ships).
+  std::string type = "constant_curvature";
+};
+
 struct RigModel {
   ChainSpec chain;
+  ShapeModelSpec shape_model;
   Eigen::Isometry3d world_T_base = Eigen::Isometry3d::Identity();
   std::vector<SensorModel> sensors;
   std::vector<RegionGain> region_gains;

@@ -1,22 +1,24 @@
 // SPDX-License-Identifier: BSD-3-Clause
 #pragma once
-// ShapeFilter: temporal estimation of the chain's shape from a stream of
-// field samples, beating the single-frame noise floor. docs/filter.md.
+// ShapeFilter<M, N>: temporal estimation of the chain's shape (the
+// parameters of the shape model M, shape_model.hpp) from a stream of field
+// samples, beating the single-frame noise floor. docs/filter.md.
 //
-// State x = (gamma (2), gamma_rate (2)). Process (dt from the samples'
-// times), white acceleration of spectral density a (rad^2/s^3) per axis:
+// State s = (x (kDim), x_rate (kDim)); for ConstantCurvature x = gamma.
+// Process (dt from the samples' times), white acceleration of spectral
+// density a (units^2/s^3) per parameter:
 //
 //   x_k = F x_{k-1} + w,  F = [I dt I; 0 I],
 //   Q = a [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I].
 //
-// Measurement: z = q_meas - offsets on the used channels, z = q(gamma) + v,
+// Measurement: z = q_meas - offsets on the used channels, z = q(x) + v,
 // v ~ N(0, s diag(sigma_i^2)): sigma per channel from the MLX90393
 // datasheet for each sensor's setting (sensor_noise.hpp) or given, s an
 // online noise scale (>= 1). Update: iterated EKF, Gauss-Newton on the MAP
 // cost with the model's analytic Jacobian, in information form (every solve
-// is 4 x 4), linearised at one point shared by the modes.
+// is 2 kDim x 2 kDim), linearised at one point shared by the modes.
 //
-// Adaptive intensity (default): an IMM of three models: hold (gamma a slow
+// Adaptive intensity (default): an IMM of three models: hold (x a slow
 // random walk, rate zero: a held shape averages down), slow and fast
 // (constant velocity, low and high a: a quick move does not lag), with
 // Markov switching; the output is the moment-matched mixture.
@@ -32,7 +34,7 @@
 // below min_step_s) is a time fault: no filter step (one with dt = 0 adds
 // no process noise, so its covariance would shrink while the shape moves);
 // the frame's own estimate instead, and a re-initialisation when the clock
-// advances again. |gamma| <= pi always holds.
+// advances again. The state stays in M's feasible set (CC: |gamma| <= pi).
 //
 // Real-time contract: update() never allocates (members sized at
 // construction; test_shape_filter_no_malloc counts malloc in Release).
@@ -53,10 +55,12 @@
 #include <string>
 #include <vector>
 
-#include "ballchain/chain_kinematics.hpp"
 #include "ballchain/field_model.hpp"
+#include "ballchain/models/constant_curvature.hpp"
 #include "ballchain/rig_model.hpp"
 #include "ballchain/shape_estimator.hpp"
+#include "ballchain/shape_model.hpp"
+#include "ballchain/statistics.hpp"
 
 namespace ballchain {
 
@@ -85,7 +89,8 @@ struct FilterOptions {
   bool adaptive = true;
   /// White-acceleration spectral density of the single model, rad^2/s^3.
   double accel_psd = 30.0;
-  /// Hold model: gamma a random walk of this spectral density (rad^2/s),
+  /// The units are CC's (rad); for another model, its parameters' units.
+  /// Hold model: x a random walk of this spectral density (rad^2/s),
   /// its rate zero within hold_rate_sigma_rad_s.
   double hold_psd = 1e-6;
   double hold_rate_sigma_rad_s = 0.01;
@@ -97,7 +102,7 @@ struct FilterOptions {
   double mean_hold_s = 3.0;
   double mean_slow_s = 1.0;
   double mean_fast_s = 0.3;
-  /// Prior standard deviation of each gamma_rate component at a
+  /// Prior standard deviation of each rate component at a
   /// (re)initialisation, rad/s (the modes start equally likely).
   double initial_rate_sigma_rad_s = 3.0;
 
@@ -117,7 +122,7 @@ struct FilterOptions {
   /// Divergence: while the running mean of NIS / dof (time constant
   /// nis_window_s; a gated frame counts at the gate) is above this ratio, a
   /// cold start runs at most once per nis_window_s; it re-initialises when
-  /// its gamma is outside the filter's (chi-square, 2 dof, at the gate's tail
+  /// its params are outside the filter's (chi-square, kDim dof, at the gate's tail
   /// probability on the sum of both covariances).
   double divergence_nis_ratio = 2.0;
   double nis_window_s = 0.1;
@@ -208,9 +213,13 @@ enum class FilterReinitCause : std::int8_t {
 const char* to_string(FilterStatus status);
 const char* to_string(FilterReinitCause cause);
 
+/// Covariance of a filter state (params, params_rate): fixed capacity, no heap.
+using FilterStateCov = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor, 2 * kMaxShapeParams,
+                                     2 * kMaxShapeParams>;
+
 /// One filter step, ShapeEstimate-compatible.
 struct FilterEstimate {
-  /// gamma, phi, psi, tip, balls, gamma_cov, tip_cov_m2 (the filter's
+  /// params, tip, balls, params_cov, tip_cov_m2 (the filter's
   /// posterior), cost / residual_rms_T / chi at the last linearisation
   /// point (within step_tolerance_rad of the estimate),
   /// channels used and dropped, iterations (IEKF linearisations, all
@@ -222,9 +231,15 @@ struct FilterEstimate {
   /// status, its covariance from this frame alone. noise_T: RMS of the used channels'
   /// sigma, noise scale included.
   ShapeEstimate shape;
-  Eigen::Vector2d gamma_rate = Eigen::Vector2d::Zero();  ///< rad/s
-  Eigen::Matrix2d gamma_rate_cov = Eigen::Matrix2d::Zero();  ///< (rad/s)^2
-  Eigen::Matrix4d state_cov = Eigen::Matrix4d::Zero();   ///< of (gamma, gamma_rate)
+  /// d params / dt, model units per second (CC: rad/s).
+  ShapeParams params_rate;
+  /// Covariance of the state (params, params_rate), 2 dim x 2 dim.
+  FilterStateCov state_cov;
+  /// Covariance of params_rate (the state covariance's lower right block).
+  ShapeParamsCov params_rate_cov() const {
+    const Eigen::Index d = params_rate.size();
+    return state_cov.bottomRightCorner(d, d);
+  }
   FilterStatus status = FilterStatus::kNotInitialised;
   FilterReinitCause reinit_cause = FilterReinitCause::kNone;
   bool gated = false;          ///< this frame failed the innovation gate
@@ -252,46 +267,90 @@ struct FilterEstimate {
 /// was updated from, and the prediction's cross-covariance with the previous
 /// posterior (moment-matched over the IMM's modes), and whether it links to
 /// the previous step.
-struct FilterStepRecord {
+/// kStateDim = 2 kDim of the filter's model (ShapeFilter<M, N>::Record).
+template <int kStateDim>
+struct FilterStepRecordOf {
+  using State = Eigen::Matrix<double, kStateDim, 1>;
+  using StateCov = Eigen::Matrix<double, kStateDim, kStateDim>;
   double t_s = 0.0, dt_s = 0.0;
-  Eigen::Vector4d x = Eigen::Vector4d::Zero();       ///< posterior (gamma, gamma_rate)
-  Eigen::Matrix4d P = Eigen::Matrix4d::Zero();
-  Eigen::Vector4d x_pred = Eigen::Vector4d::Zero();  ///< prediction from the previous record
-  Eigen::Matrix4d P_pred = Eigen::Matrix4d::Zero();
-  Eigen::Matrix4d cross = Eigen::Matrix4d::Zero();   ///< Cov(x_prev, x_pred)
+  State x = State::Zero();  ///< posterior (params, params_rate)
+  StateCov P = StateCov::Zero();
+  State x_pred = State::Zero();  ///< prediction from the previous record
+  StateCov P_pred = StateCov::Zero();
+  StateCov cross = StateCov::Zero();  ///< Cov(x_prev, x_pred)
   bool valid = false;    ///< an estimate exists (false before initialisation)
   bool restart = false;  ///< (re)initialised here: no link to the previous step
   FilterStatus status = FilterStatus::kNotInitialised;
 };
+/// The constant-curvature filter's record (state: gamma, gamma_rate).
+using FilterStepRecord = FilterStepRecordOf<4>;
 
 namespace detail {
 
-// gamma_q and chi_square_quantile_upper: shape_estimator.hpp.
+// gamma_q and chi_square_quantile_upper: statistics.hpp.
 
-inline Eigen::Matrix4d transition(double dt) {
-  Eigen::Matrix4d F = Eigen::Matrix4d::Identity();
-  F(0, 2) = F(1, 3) = dt;
+/// Constant velocity over dt for D parameters: F = [I dt I; 0 I].
+template <int D>
+Eigen::Matrix<double, 2 * D, 2 * D> transition(double dt) {
+  Eigen::Matrix<double, 2 * D, 2 * D> F = Eigen::Matrix<double, 2 * D, 2 * D>::Identity();
+  for (int i = 0; i < D; ++i) F(i, D + i) = dt;
   return F;
 }
 
-inline Eigen::Matrix4d white_acceleration_noise(double psd, double dt) {
-  Eigen::Matrix4d Q = Eigen::Matrix4d::Zero();
+/// Q of white acceleration of density psd over dt, per parameter.
+template <int D>
+Eigen::Matrix<double, 2 * D, 2 * D> white_acceleration_noise(double psd, double dt) {
+  Eigen::Matrix<double, 2 * D, 2 * D> Q = Eigen::Matrix<double, 2 * D, 2 * D>::Zero();
   const double q11 = psd * dt * dt * dt / 3.0, q12 = psd * dt * dt / 2.0, q22 = psd * dt;
-  Q(0, 0) = Q(1, 1) = q11;
-  Q(0, 2) = Q(2, 0) = Q(1, 3) = Q(3, 1) = q12;
-  Q(2, 2) = Q(3, 3) = q22;
+  for (int i = 0; i < D; ++i) {
+    Q(i, i) = q11;
+    Q(i, D + i) = Q(D + i, i) = q12;
+    Q(D + i, D + i) = q22;
+  }
   return Q;
 }
 
 }  // namespace detail
 
-template <int kNumChannels = Eigen::Dynamic>
+/// The shape of a filter state (x, x_rate) with covariance P into `out`:
+/// params, balls, tip and their covariances (infinite when P overflowed,
+/// never a NaN), params_rate and the state covariance. The filter's steps
+/// and the smoother share it.
+template <typename M, typename State, typename StateCov>
+void fill_state(const FieldModel<M>& model, const State& x, const StateCov& P, FilterEstimate& out) {
+  constexpr int D = M::kDim;
+  ShapeEstimate& s = out.shape;
+  s.model = &M::info();
+  s.params = x.template head<D>();
+  Eigen::Matrix<double, 3, D> J_tip;
+  model.ball_positions_m(x.template head<D>(), s.ball_m, &J_tip);
+  s.tip_m = s.ball_m.col(model.num_balls() - 1);
+  const Eigen::Matrix<double, D, D> cov = P.template topLeftCorner<D, D>();
+  s.tip_cov_m2 = J_tip * cov * J_tip.transpose();
+  s.params_cov = cov;
+  s.covariance_known = cov.allFinite() && s.tip_cov_m2.allFinite();
+  if (!s.covariance_known) {  // overflowed: unknown, reported infinite (never a NaN)
+    s.params_cov = Eigen::Matrix<double, D, 1>::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
+    s.tip_cov_m2 = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
+  }
+  out.params_rate = x.template tail<D>();
+  out.state_cov = P;
+}
+
+template <typename M = ConstantCurvature, int kNumChannels = Eigen::Dynamic>
 class ShapeFilter {
  public:
+  using ShapeModel = M;
   using Channels = Eigen::Matrix<double, kNumChannels, 1>;
-  using State = Eigen::Vector4d;
-  using StateCov = Eigen::Matrix4d;
+  static constexpr int kDim = M::kDim;
+  static constexpr int kStateDim = 2 * kDim;
+  using Params = typename M::Params;
+  using ParamsCov = Eigen::Matrix<double, kDim, kDim>;
+  using State = Eigen::Matrix<double, kStateDim, 1>;
+  using StateCov = Eigen::Matrix<double, kStateDim, kStateDim>;
+  using Record = FilterStepRecordOf<kStateDim>;
   static constexpr int kMaxModes = 3;
+  static constexpr int kMinUsableChannels = kDim + 1;
 
   /// Throws std::invalid_argument for a channel-count mismatch or options
   /// out of range (start-up only).
@@ -309,8 +368,9 @@ class ShapeFilter {
   }
 
   /// The step the last update() made, for rts_smooth().
-  const FilterStepRecord& last_record() const { return record_; }
-  const FieldModel& model() const { return estimator_.model(); }
+  const Record& last_record() const { return record_; }
+  const FieldModel<M>& model() const { return estimator_.model(); }
+  const M& shape_model() const { return estimator_.shape_model(); }
   const FilterOptions& options() const { return options_; }
   /// Per-channel sigma in use (model_sigma_T included), tesla.
   const Channels& sigma_T() const { return sigma_T_; }
@@ -324,14 +384,14 @@ class ShapeFilter {
     State x = State::Zero();
     StateCov P = StateCov::Identity();
     double probability = 1.0;
-    bool hold = false;      // rate held at zero, gamma a random walk
-    double psd = 0.0;       // hold: rad^2/s of gamma; otherwise rad^2/s^3 of the acceleration
+    bool hold = false;      // rate held at zero, x a random walk
+    double psd = 0.0;       // hold: units^2/s of x; otherwise units^2/s^3 of the acceleration
     double sojourn_s = 1.0;
   };
 
   int prepare(const Channels& q_meas_T, std::uint64_t exclude_mask, FilterEstimate& out);
-  // q(gamma), J at gamma; A = J^T W J, b = J^T W (z - q), rr = |z - q|_W^2.
-  void linearise(const Eigen::Vector2d& gamma, Eigen::Matrix2d& A, Eigen::Vector2d& b, double& rr);
+  // q(x), J at x; A = J^T W J, b = J^T W (z - q), rr = |z - q|_W^2.
+  void linearise(const Params& x, ParamsCov& A, Params& b, double& rr);
   void predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
                     StateCov& F) const;
   void constrain(State& x, const StateCov& P) const;
@@ -345,7 +405,7 @@ class ShapeFilter {
   bool clock_stood_still(double dt) const {
     return (initialised_ || clock_stalled_) && dt >= 0.0 && dt < options_.min_step_s;
   }
-  void frame_state(const ShapeEstimate& frame, State& x, StateCov& P, Eigen::Matrix2d& A);
+  void frame_state(const ShapeEstimate& frame, State& x, StateCov& P, ParamsCov& A);
   void adopt_report(const ShapeEstimate& frame, FilterEstimate& out) const;
   void restart_modes(const State& x, const StateCov& P);
   void record_restart(const State& x, const StateCov& P, const FilterEstimate& out);
@@ -353,12 +413,12 @@ class ShapeFilter {
   void time_fault(FilterEstimate& out);
   void combine(State& x, StateCov& P) const;
   void fill_shape(const State& x, const StateCov& P, FilterEstimate& out);
-  void fill_residual(FilterEstimate& out, const Eigen::Matrix2d& A);
+  void fill_residual(FilterEstimate& out, const ParamsCov& A);
   void mode_probabilities(FilterEstimate& out) const;
   void update_noise_scale(double nis, int dof, double dt);
   bool check_consistency(double dt, int used, const State& x, const StateCov& P, FilterEstimate& out);
 
-  ShapeEstimator<kNumChannels> estimator_;
+  ShapeEstimator<M, kNumChannels> estimator_;
   FilterOptions options_;
   int num_channels_;
   int num_modes_;
@@ -367,7 +427,7 @@ class ShapeFilter {
 
   // Per-call scratch.
   Channels z_T_, weight_, q_model_T_, q_cold_T_;
-  Eigen::Matrix<double, kNumChannels, 2> J_q_gamma_;
+  Eigen::Matrix<double, kNumChannels, kDim> J_q_x_;
 
   Mode modes_[kMaxModes];
   bool initialised_ = false;
@@ -378,12 +438,12 @@ class ShapeFilter {
   double nis_ratio_mean_ = 1.0;
   double time_since_init_s_ = 0.0;
   double time_since_check_s_ = 0.0;
-  double agreement_gate_ = 0.0;  // chi-square, 2 dof, at the gate's tail
+  double agreement_gate_ = 0.0;  // chi-square, kDim dof, at the gate's tail
   std::uint64_t frames_ = 0, gated_frames_ = 0, reinitialisations_ = 0, time_faults_ = 0;
   double noise_scale_ = 1.0;         // variance multiplier in use
   double noise_ratio_mean_ = 1.0;    // running mean of the unscaled NIS / dof
   std::uint64_t noise_samples_ = 0;
-  FilterStepRecord record_;
+  Record record_;
 };
 
 // ---------------------------------------------------------------------------
@@ -399,18 +459,20 @@ class ShapeFilter {
 /// records is the moment-matched Gaussian of the mixture (exact mean and
 /// covariance of the prediction and its cross-covariance; the smoother
 /// then treats it as Gaussian).
-std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std::vector<FilterStepRecord>& records);
+template <typename M>
+std::vector<FilterEstimate> rts_smooth(const FieldModel<M>& model,
+                                       const std::vector<FilterStepRecordOf<2 * M::kDim>>& records);
 
 /// Filters a recording (frames q_T[k] at times t_s[k]) and smooths it.
 /// `filtered`, when given, receives the filter's estimates.
-template <int N>
+template <typename M = ConstantCurvature, int N>
 std::vector<FilterEstimate> filter_and_smooth(const RigModel& rig, const std::vector<Eigen::Matrix<double, N, 1>>& q_T,
                                               const std::vector<double>& t_s,
                                               const FilterOptions& options = FilterOptions(),
                                               std::vector<FilterEstimate>* filtered = nullptr) {
   if (q_T.size() != t_s.size()) throw std::invalid_argument("filter_and_smooth: frames and times differ in number");
-  ShapeFilter<N> filter(rig, options);
-  std::vector<FilterStepRecord> records;
+  ShapeFilter<M, N> filter(rig, options);
+  std::vector<typename ShapeFilter<M, N>::Record> records;
   records.reserve(q_T.size());
   if (filtered != nullptr) {
     filtered->clear();
@@ -453,8 +515,8 @@ inline const char* to_string(FilterReinitCause cause) {
   return "unknown";
 }
 
-template <int N>
-ShapeFilter<N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
+template <typename M, int N>
+ShapeFilter<M, N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
     : estimator_(rig), options_(options), num_channels_(rig.num_channels()) {
   const int n = num_channels_;
   if (N != Eigen::Dynamic && N != n) {
@@ -480,12 +542,12 @@ ShapeFilter<N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
     gate_[k] = o.gate_innovations ? detail::chi_square_quantile_upper(k, o.gate_tail_probability)
                                   : std::numeric_limits<double>::infinity();
   }
-  agreement_gate_ = detail::chi_square_quantile_upper(2, o.gate_tail_probability);
+  agreement_gate_ = detail::chi_square_quantile_upper(kDim, o.gate_tail_probability);
   z_T_.resize(n);
   weight_.resize(n);
   q_model_T_.resize(n);
   q_cold_T_.resize(n);
-  J_q_gamma_.resize(n, 2);
+  J_q_x_.resize(n, kDim);
   noise_scale_ = noise_ratio_mean_ = o.adapt_noise_scale ? o.min_noise_scale : 1.0;
   if (o.adaptive) {
     num_modes_ = 3;
@@ -502,8 +564,8 @@ ShapeFilter<N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
   }
 }
 
-template <int N>
-int ShapeFilter<N>::prepare(const Channels& q_meas_T, std::uint64_t exclude_mask, FilterEstimate& out) {
+template <typename M, int N>
+int ShapeFilter<M, N>::prepare(const Channels& q_meas_T, std::uint64_t exclude_mask, FilterEstimate& out) {
   ShapeEstimate& s = out.shape;
   s.dropped_not_finite = s.dropped_saturated = 0;
   out.excluded = 0;
@@ -532,9 +594,9 @@ int ShapeFilter<N>::prepare(const Channels& q_meas_T, std::uint64_t exclude_mask
   return used;
 }
 
-template <int N>
-void ShapeFilter<N>::linearise(const Eigen::Vector2d& gamma, Eigen::Matrix2d& A, Eigen::Vector2d& b, double& rr) {
-  model().evaluate(gamma, q_model_T_, &J_q_gamma_);
+template <typename M, int N>
+void ShapeFilter<M, N>::linearise(const Params& x, ParamsCov& A, Params& b, double& rr) {
+  model().evaluate(x, q_model_T_, &J_q_x_);
   A.setZero();
   b.setZero();
   rr = 0.0;
@@ -542,54 +604,57 @@ void ShapeFilter<N>::linearise(const Eigen::Vector2d& gamma, Eigen::Matrix2d& A,
     const double w = weight_[i];
     if (w == 0.0) continue;
     const double r = z_T_[i] - q_model_T_[i];
-    const Eigen::Vector2d Ji = J_q_gamma_.row(i).transpose();
+    const Params Ji = J_q_x_.row(i).transpose();
     A.noalias() += w * Ji * Ji.transpose();
     b += (w * r) * Ji;
     rr += w * r * r;
   }
 }
 
-template <int N>
-void ShapeFilter<N>::predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
+template <typename M, int N>
+void ShapeFilter<M, N>::predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
                                   StateCov& F) const {
   if (m.hold) {
-    // gamma_k = gamma_{k-1} + w (random walk), gamma_rate_k ~ N(0, s^2).
+    // x_k = x_{k-1} + w (random walk), x_rate_k ~ N(0, s^2).
     F.setZero();
-    F.template topLeftCorner<2, 2>().setIdentity();
+    F.template topLeftCorner<kDim, kDim>().setIdentity();
     x = F * x0;
     P.setZero();
-    P.template topLeftCorner<2, 2>() = P0.template topLeftCorner<2, 2>() + Eigen::Matrix2d::Identity() * (m.psd * dt);
-    P.template bottomRightCorner<2, 2>() =
-        Eigen::Matrix2d::Identity() * (options_.hold_rate_sigma_rad_s * options_.hold_rate_sigma_rad_s);
+    P.template topLeftCorner<kDim, kDim>() =
+        P0.template topLeftCorner<kDim, kDim>() + ParamsCov::Identity() * (m.psd * dt);
+    P.template bottomRightCorner<kDim, kDim>() =
+        ParamsCov::Identity() * (options_.hold_rate_sigma_rad_s * options_.hold_rate_sigma_rad_s);
   } else {
-    F = detail::transition(dt);
+    F = detail::transition<kDim>(dt);
     x = F * x0;
-    P = F * P0 * F.transpose() + detail::white_acceleration_noise(m.psd, dt);
+    P = F * P0 * F.transpose() + detail::white_acceleration_noise<kDim>(m.psd, dt);
   }
 }
 
-template <int N>
-void ShapeFilter<N>::constrain(State& x, const StateCov& P) const {
-  const double rho = x.template head<2>().norm();
-  if (rho <= kPi) return;
-  // Project onto the linearised bound n^T gamma = pi in the P metric (so the
-  // correlated rate moves with it), then onto the circle; an outward rate
-  // is removed (the chain cannot bend further).
-  const Eigen::Vector2d n = x.template head<2>() / rho;
+template <typename M, int N>
+void ShapeFilter<M, N>::constrain(State& x, const StateCov& P) const {
+  Params n;
+  const double excess = shape_model().bound_excess(x.template head<kDim>(), &n);
+  if (!(excess > 0.0)) return;
+  // Project onto the linearised bound n^T (x - x_bound) = 0 in the P metric
+  // (so the correlated rate moves with it), then onto the bound itself; a
+  // rate out through it is removed (CC: the chain cannot bend further).
   State d = State::Zero();
-  d.template head<2>() = n;
+  d.template head<kDim>() = n;
   const State Pd = P * d;
   const double dPd = d.dot(Pd);
-  if (dPd > 0.0) x -= Pd * ((rho - kPi) / dPd);
-  const double r2 = x.template head<2>().norm();
-  if (r2 > 0.0) x.template head<2>() *= kPi / r2;
-  const Eigen::Vector2d n2 = x.template head<2>().normalized();
-  const double outward = n2.dot(x.template tail<2>());
-  if (outward > 0.0) x.template tail<2>() -= outward * n2;
+  if (dPd > 0.0) x -= Pd * (excess / dPd);
+  Params p = x.template head<kDim>();
+  shape_model().project(p);
+  x.template head<kDim>() = p;
+  Params n2;
+  shape_model().bound_excess(p, &n2);
+  const double outward = n2.dot(x.template tail<kDim>());
+  if (outward > 0.0) x.template tail<kDim>() -= outward * n2;
 }
 
-template <int N>
-void ShapeFilter<N>::combine(State& x, StateCov& P) const {
+template <typename M, int N>
+void ShapeFilter<M, N>::combine(State& x, StateCov& P) const {
   x.setZero();
   for (int j = 0; j < num_modes_; ++j) x += modes_[j].probability * modes_[j].x;
   P.setZero();
@@ -597,42 +662,27 @@ void ShapeFilter<N>::combine(State& x, StateCov& P) const {
     const State d = modes_[j].x - x;
     P.noalias() += modes_[j].probability * (modes_[j].P + d * d.transpose());
   }
-  // A convex combination of points in the disk is in the disk; guard rounding.
-  const double rho = x.template head<2>().norm();
-  if (rho > kPi) x.template head<2>() *= kPi / rho;
+  // A convex combination of feasible points is feasible for a convex set
+  // (CC's disk); guard rounding.
+  Params p = x.template head<kDim>();
+  if (shape_model().project(p)) x.template head<kDim>() = p;
 }
 
-template <int N>
-void ShapeFilter<N>::mode_probabilities(FilterEstimate& out) const {
+template <typename M, int N>
+void ShapeFilter<M, N>::mode_probabilities(FilterEstimate& out) const {
   out.mode_probability.setZero();
   for (int j = 0; j < num_modes_; ++j) out.mode_probability[j] = modes_[j].probability;
 }
 
-template <int N>
-void ShapeFilter<N>::fill_shape(const State& x, const StateCov& P, FilterEstimate& out) {
-  ShapeEstimate& s = out.shape;
-  s.gamma = x.template head<2>();
-  s.phi_rad = phi_from_gamma(s.gamma);
-  s.psi_rad = psi_from_gamma(s.gamma);
-  Eigen::Matrix<double, 3, 2> J_tip;
-  model().ball_positions_m(s.gamma, s.ball_m, &J_tip);
-  s.tip_m = s.ball_m.col(model().num_balls() - 1);
-  s.gamma_cov = P.template topLeftCorner<2, 2>();
-  s.tip_cov_m2 = J_tip * s.gamma_cov * J_tip.transpose();
-  s.covariance_known = s.gamma_cov.allFinite() && s.tip_cov_m2.allFinite();
-  if (!s.covariance_known) {  // overflowed: unknown, reported infinite (never a NaN)
-    s.gamma_cov = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
-    s.tip_cov_m2 = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity()).asDiagonal();
-  }
-  out.gamma_rate = x.template tail<2>();
-  out.gamma_rate_cov = P.template bottomRightCorner<2, 2>();
-  out.state_cov = P;
+template <typename M, int N>
+void ShapeFilter<M, N>::fill_shape(const State& x, const StateCov& P, FilterEstimate& out) {
+  fill_state<M>(model(), x, P, out);
   mode_probabilities(out);
 }
 
 // Residual report from the last linearisation (q_model_T_, A).
-template <int N>
-void ShapeFilter<N>::fill_residual(FilterEstimate& out, const Eigen::Matrix2d& A) {
+template <typename M, int N>
+void ShapeFilter<M, N>::fill_residual(FilterEstimate& out, const ParamsCov& A) {
   ShapeEstimate& s = out.shape;
   if (s.channels_used <= 0) return;
   double ss = 0.0, sigma2 = 0.0, chi2 = 0.0;
@@ -648,14 +698,14 @@ void ShapeFilter<N>::fill_residual(FilterEstimate& out, const Eigen::Matrix2d& A
   s.noise_T = std::sqrt(sigma2 / s.channels_used);
   s.chi = detail::reciprocal_condition(A);  // of W^(1/2) J
   if (!std::isfinite(s.chi)) s.chi = 0.0;
-  // The posterior residual has between used - 2 and used dof (the prior
+  // The posterior residual has between used - kDim and used dof (the prior
   // takes part): held against the used-dof quantile.
   s.residual_chi2 = chi2;
   s.residual_chi2_bound = estimator_.mismatch_bound(s.channels_used);
 }
 
-template <int N>
-void ShapeFilter<N>::update_noise_scale(double nis, int dof, double dt) {
+template <typename M, int N>
+void ShapeFilter<M, N>::update_noise_scale(double nis, int dof, double dt) {
   if (!options_.adapt_noise_scale || dof <= 0 || !std::isfinite(nis)) return;
   // NIS under the scaled noise, back to the unscaled ratio; one frame counts
   // at most as much as a frame at the gate (an outlier barely moves it).
@@ -667,30 +717,31 @@ void ShapeFilter<N>::update_noise_scale(double nis, int dof, double dt) {
   noise_scale_ = std::min(options_.max_noise_scale, std::max(options_.min_noise_scale, noise_ratio_mean_));
 }
 
-// This frame alone as a state: gamma from the per-frame solve, its
+// This frame alone as a state: x from the per-frame solve, its
 // covariance this frame's information there with the filter's per-channel
 // weights (A), the rate 0 +- initial_rate_sigma_rad_s.
-template <int N>
-void ShapeFilter<N>::frame_state(const ShapeEstimate& frame, State& x, StateCov& P, Eigen::Matrix2d& A) {
-  Eigen::Vector2d b;
+template <typename M, int N>
+void ShapeFilter<M, N>::frame_state(const ShapeEstimate& frame, State& x, StateCov& P, ParamsCov& A) {
+  const Params x_frame = frame.params;
+  Params b;
   double rr = 0.0;
-  linearise(frame.gamma, A, b, rr);
-  Eigen::Matrix2d P_gamma = A.inverse();
-  if (!P_gamma.allFinite() || detail::reciprocal_condition(A) < 1e-9) {
-    P_gamma = Eigen::Matrix2d::Identity() * 0.25;  // unobservable here: a wide prior
+  linearise(x_frame, A, b, rr);
+  ParamsCov P_x = A.inverse();
+  if (!P_x.allFinite() || detail::reciprocal_condition(A) < 1e-9) {
+    P_x = ParamsCov::Identity() * 0.25;  // unobservable here: a wide prior
   }
   x.setZero();
-  x.template head<2>() = frame.gamma;
+  x.template head<kDim>() = x_frame;
   P.setZero();
-  P.template topLeftCorner<2, 2>() = P_gamma;
-  P.template bottomRightCorner<2, 2>() =
-      Eigen::Matrix2d::Identity() * options_.initial_rate_sigma_rad_s * options_.initial_rate_sigma_rad_s;
+  P.template topLeftCorner<kDim, kDim>() = P_x;
+  P.template bottomRightCorner<kDim, kDim>() =
+      ParamsCov::Identity() * options_.initial_rate_sigma_rad_s * options_.initial_rate_sigma_rad_s;
 }
 
 // The per-frame solve's report (status, ambiguity, iterations) as this
 // step's, with the filter's own view of the channels.
-template <int N>
-void ShapeFilter<N>::adopt_report(const ShapeEstimate& frame, FilterEstimate& out) const {
+template <typename M, int N>
+void ShapeFilter<M, N>::adopt_report(const ShapeEstimate& frame, FilterEstimate& out) const {
   const std::uint64_t not_finite = out.shape.dropped_not_finite, saturated = out.shape.dropped_saturated;
   const int used = out.shape.channels_used;
   out.shape = frame;
@@ -699,8 +750,8 @@ void ShapeFilter<N>::adopt_report(const ShapeEstimate& frame, FilterEstimate& ou
   out.shape.channels_used = used;
 }
 
-template <int N>
-void ShapeFilter<N>::restart_modes(const State& x, const StateCov& P) {
+template <typename M, int N>
+void ShapeFilter<M, N>::restart_modes(const State& x, const StateCov& P) {
   for (int j = 0; j < num_modes_; ++j) {
     modes_[j].x = x;
     modes_[j].P = P;
@@ -710,8 +761,8 @@ void ShapeFilter<N>::restart_modes(const State& x, const StateCov& P) {
 
 // A step that does not link to the previous one (the smoother starts a new
 // segment here).
-template <int N>
-void ShapeFilter<N>::record_restart(const State& x, const StateCov& P, const FilterEstimate& out) {
+template <typename M, int N>
+void ShapeFilter<M, N>::record_restart(const State& x, const StateCov& P, const FilterEstimate& out) {
   record_.t_s = out.t_s;
   record_.dt_s = out.dt_s;
   record_.x = record_.x_pred = x;
@@ -722,13 +773,13 @@ void ShapeFilter<N>::record_restart(const State& x, const StateCov& P, const Fil
   record_.status = out.status;
 }
 
-template <int N>
-bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) {
+template <typename M, int N>
+bool ShapeFilter<M, N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) {
   const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
   if (!has_solution(cold)) return false;
   State x;
   StateCov P;
-  Eigen::Matrix2d A;
+  ParamsCov A;
   frame_state(cold, x, P, A);
   restart_modes(x, P);
   const bool first = cause == FilterReinitCause::kFirstFrame;
@@ -756,8 +807,8 @@ bool ShapeFilter<N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) 
 // and a re-initialisation (kTimeFault) on the first frame it advances on,
 // as after reset(). The per-frame solve is a cold start on the first frozen
 // frame, then warm-started along them.
-template <int N>
-void ShapeFilter<N>::time_fault(FilterEstimate& out) {
+template <typename M, int N>
+void ShapeFilter<M, N>::time_fault(FilterEstimate& out) {
   ++time_faults_;
   if (initialised_) pending_cause_ = FilterReinitCause::kTimeFault;
   initialised_ = false;
@@ -766,7 +817,7 @@ void ShapeFilter<N>::time_fault(FilterEstimate& out) {
   out.status = FilterStatus::kTimeFault;
   adopt_report(frame, out);
   if (!has_solution(frame)) {  // nothing to report but the solve's status
-    record_ = FilterStepRecord();
+    record_ = Record();
     record_.t_s = out.t_s;
     record_.dt_s = out.dt_s;
     record_.restart = true;
@@ -775,7 +826,7 @@ void ShapeFilter<N>::time_fault(FilterEstimate& out) {
   }
   State x;
   StateCov P;
-  Eigen::Matrix2d A;
+  ParamsCov A;
   frame_state(frame, x, P, A);
   restart_modes(x, P);  // no mode is known: fill_shape reports them equally likely
   fill_shape(x, P, out);
@@ -783,8 +834,8 @@ void ShapeFilter<N>::time_fault(FilterEstimate& out) {
   record_restart(x, P, out);
 }
 
-template <int N>
-FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std::uint64_t exclude_mask) {
+template <typename M, int N>
+FilterEstimate ShapeFilter<M, N>::update(const Channels& q_meas_T, double t_s, std::uint64_t exclude_mask) {
   if (q_meas_T.size() != num_channels_) {  // one compare; only the error path allocates
     throw std::invalid_argument("ShapeFilter: got " + std::to_string(q_meas_T.size()) + " channels, the rig has " +
                                 std::to_string(num_channels_));
@@ -824,7 +875,7 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
     if (!initialised_) {
       out.status = FilterStatus::kNotInitialised;
       out.shape.status = absent ? EstimateStatus::kNoSignal : EstimateStatus::kInvalidInput;
-      record_ = FilterStepRecord();
+      record_ = Record();
       record_.t_s = t_s;
       record_.restart = true;
       return finish();
@@ -912,13 +963,13 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
   // Iterated update. Every linearisation is at one point shared by the
   // modes (first the combined prediction, then the combined estimate):
   // their priors lie within a fraction of a noise width of each other, far
-  // inside the model's linear range. For mode j with prior (x_j, P_j),
-  // Y_j = P_j^-1, and the model linearised at gamma_l,
-  //   nu_j = z - q(gamma_l) - J (gamma_j - gamma_l),  beta_j = J^T W nu_j,
-  //   Info_j = Y_j + [J^T W J, 0; 0, 0],  x_j+ = x_j + Info_j^-1 [beta_j; 0],
-  //   P_j+ = Info_j^-1,  NIS_j = nu_j^T W nu_j - beta_j^T (Info_j^-1 [beta_j; 0])_gamma
+  // inside the model's linear range. For mode j with prior (s_j, P_j),
+  // Y_j = P_j^-1, and the model linearised at x_l,
+  //   nu_j = z - q(x_l) - J (x_j - x_l),  beta_j = J^T W nu_j,
+  //   Info_j = Y_j + [J^T W J, 0; 0, 0],  s_j+ = s_j + Info_j^-1 [beta_j; 0],
+  //   P_j+ = Info_j^-1,  NIS_j = nu_j^T W nu_j - beta_j^T (Info_j^-1 [beta_j; 0])_x
   // (the Woodbury form of nu^T S^-1 nu), log det S_j - log det R =
-  // log det Info_j + log det P_j (determinant lemma): 4 x 4 algebra only.
+  // log det Info_j + log det P_j (determinant lemma): 2 kDim algebra only.
   StateCov Y[kMaxModes];
   double log_det_P[kMaxModes];
   bool prior_ok = true;
@@ -927,43 +978,43 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
     prior_ok = prior_ok && llt.info() == Eigen::Success;
     Y[j] = llt.solve(StateCov::Identity());
     log_det_P[j] = 0.0;
-    for (int k = 0; k < 4; ++k) log_det_P[j] += 2.0 * std::log(llt.matrixL()(k, k));
+    for (int k = 0; k < kStateDim; ++k) log_det_P[j] += 2.0 * std::log(llt.matrixL()(k, k));
   }
-  Eigen::Vector2d gamma_lin = record_.x_pred.template head<2>();
+  Params x_lin = record_.x_pred.template head<kDim>();
   double nis[kMaxModes], log_det_ratio[kMaxModes];
   State x_post[kMaxModes];
   StateCov P_post[kMaxModes];
-  Eigen::Matrix2d A;
-  Eigen::Vector2d b;
+  ParamsCov A;
+  Params b;
   double rr = 0.0;
   bool converged = false, finite = prior_ok;
   int iterations = 0;
   double post_prob[kMaxModes];
   for (int j = 0; j < num_modes_; ++j) post_prob[j] = c[j];
   while (finite && iterations < options_.max_iterations) {
-    linearise(gamma_lin, A, b, rr);
+    linearise(x_lin, A, b, rr);
     ++iterations;
-    Eigen::Vector2d gamma_new = Eigen::Vector2d::Zero();
+    Params x_new = Params::Zero();
     for (int j = 0; j < num_modes_ && finite; ++j) {
-      const Eigen::Vector2d delta = x_pred[j].template head<2>() - gamma_lin;
-      const Eigen::Vector2d beta = b - A * delta;
+      const Params delta = shape_model().minus(x_pred[j].template head<kDim>(), x_lin);
+      const Params beta = b - A * delta;
       StateCov info = Y[j];
-      info.template topLeftCorner<2, 2>() += A;
+      info.template topLeftCorner<kDim, kDim>() += A;
       const Eigen::LLT<StateCov> llt(info);
       if (llt.info() != Eigen::Success) {
         finite = false;
         break;
       }
       State rhs = State::Zero();
-      rhs.template head<2>() = beta;
+      rhs.template head<kDim>() = beta;
       const State step = llt.solve(rhs);
       x_post[j] = x_pred[j] + step;
       P_post[j] = llt.solve(StateCov::Identity());
       if (iterations == 1) {
         const double nu_w_nu = rr - 2.0 * b.dot(delta) + delta.dot(A * delta);
-        nis[j] = nu_w_nu - beta.dot(step.template head<2>());
+        nis[j] = nu_w_nu - beta.dot(step.template head<kDim>());
         double log_det_info = 0.0;
-        for (int k = 0; k < 4; ++k) log_det_info += 2.0 * std::log(llt.matrixL()(k, k));
+        for (int k = 0; k < kStateDim; ++k) log_det_info += 2.0 * std::log(llt.matrixL()(k, k));
         log_det_ratio[j] = log_det_info + log_det_P[j];
       }
       finite = finite && x_post[j].allFinite() && std::isfinite(nis[j]);
@@ -992,9 +1043,9 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
         post_prob[0] = 1.0;
       }
     }
-    for (int j = 0; j < num_modes_; ++j) gamma_new += post_prob[j] * x_post[j].template head<2>();
-    const double moved = (gamma_new - gamma_lin).norm();
-    gamma_lin = gamma_new;
+    for (int j = 0; j < num_modes_; ++j) x_new += post_prob[j] * x_post[j].template head<kDim>();
+    const double moved = shape_model().minus(x_new, x_lin).norm();
+    x_lin = x_new;
     if (moved < options_.step_tolerance_rad) {
       converged = true;
       break;
@@ -1043,8 +1094,8 @@ FilterEstimate ShapeFilter<N>::update(const Channels& q_meas_T, double t_s, std:
   return finish();
 }
 
-template <int N>
-bool ShapeFilter<N>::check_consistency(double dt, int used, const State& x, const StateCov& P, FilterEstimate& out) {
+template <typename M, int N>
+bool ShapeFilter<M, N>::check_consistency(double dt, int used, const State& x, const StateCov& P, FilterEstimate& out) {
   // Running mean of NIS / dof over nis_window_s, gated frames included at
   // the gate. Persistently far out (a wrong basin whose misfit stays under
   // the gate, or data the noise scale has not caught up with): at most once
@@ -1060,8 +1111,8 @@ bool ShapeFilter<N>::check_consistency(double dt, int used, const State& x, cons
   time_since_check_s_ = 0.0;
   const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
   if (!has_solution(cold)) return false;
-  const Eigen::Vector2d d = cold.gamma - x.template head<2>();
-  const Eigen::LDLT<Eigen::Matrix2d> S(P.template topLeftCorner<2, 2>() + cold.gamma_cov);
+  const Params d = shape_model().minus(Params(cold.params), x.template head<kDim>());
+  const Eigen::LDLT<ParamsCov> S(P.template topLeftCorner<kDim, kDim>() + ParamsCov(cold.params_cov));
   if (!(d.dot(S.solve(d)) > agreement_gate_)) return false;
   const bool gated = out.gated;
   const bool ok = reinitialise(FilterReinitCause::kNisHigh, out);
@@ -1071,20 +1122,25 @@ bool ShapeFilter<N>::check_consistency(double dt, int used, const State& x, cons
 
 // ---------------------------------------------------------------------------
 
-inline std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std::vector<FilterStepRecord>& records) {
+template <typename M>
+std::vector<FilterEstimate> rts_smooth(const FieldModel<M>& model,
+                                       const std::vector<FilterStepRecordOf<2 * M::kDim>>& records) {
+  using Record = FilterStepRecordOf<2 * M::kDim>;
+  using State = typename Record::State;
+  using StateCov = typename Record::StateCov;
   const std::size_t K = records.size();
-  std::vector<Eigen::Vector4d> xs(K);
-  std::vector<Eigen::Matrix4d> Ps(K);
+  std::vector<State> xs(K);
+  std::vector<StateCov> Ps(K);
   for (std::size_t k = K; k-- > 0;) {
-    const FilterStepRecord& r = records[k];
+    const Record& r = records[k];
     xs[k] = r.x;
     Ps[k] = r.P;
     if (!r.valid || k + 1 == K) continue;
-    const FilterStepRecord& next = records[k + 1];
+    const Record& next = records[k + 1];
     if (!next.valid || next.restart) continue;
     // G = Cov(x_k, x_k+1 | Z_k) P_pred^-1 (P_pred symmetric: G^T = P_pred^-1 cross^T).
-    const Eigen::LDLT<Eigen::Matrix4d> ldlt(next.P_pred);
-    const Eigen::Matrix4d G = ldlt.solve(next.cross.transpose()).transpose();
+    const Eigen::LDLT<StateCov> ldlt(next.P_pred);
+    const StateCov G = ldlt.solve(next.cross.transpose()).transpose();
     if (!G.allFinite()) continue;
     xs[k] = r.x + G * (xs[k + 1] - next.x_pred);
     Ps[k] = r.P + G * (Ps[k + 1] - next.P_pred) * G.transpose();
@@ -1102,23 +1158,12 @@ inline std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std
       e.shape.status = EstimateStatus::kInvalidInput;
       continue;
     }
-    Eigen::Vector4d x = xs[k];
-    const double rho = x.head<2>().norm();
-    if (rho > kPi) x.head<2>() *= kPi / rho;
-    ShapeEstimate& s = e.shape;
-    s.status = EstimateStatus::kConverged;
-    s.gamma = x.head<2>();
-    s.phi_rad = phi_from_gamma(s.gamma);
-    s.psi_rad = psi_from_gamma(s.gamma);
-    Eigen::Matrix<double, 3, 2> J_tip;
-    model.ball_positions_m(s.gamma, s.ball_m, &J_tip);
-    s.tip_m = s.ball_m.col(model.num_balls() - 1);
-    s.gamma_cov = Ps[k].topLeftCorner<2, 2>();
-    s.tip_cov_m2 = J_tip * s.gamma_cov * J_tip.transpose();
-    s.covariance_known = s.gamma_cov.allFinite() && s.tip_cov_m2.allFinite();
-    e.gamma_rate = x.tail<2>();
-    e.gamma_rate_cov = Ps[k].bottomRightCorner<2, 2>();
-    e.state_cov = Ps[k];
+    State x = xs[k];
+    typename M::Params p = x.template head<M::kDim>();
+    model.shape_model().project(p);
+    x.template head<M::kDim>() = p;
+    e.shape.status = EstimateStatus::kConverged;
+    fill_state<M>(model, x, Ps[k], e);
   }
   return out;
 }
@@ -1126,8 +1171,12 @@ inline std::vector<FilterEstimate> rts_smooth(const FieldModel& model, const std
 // Compiled once in the ballchain::model library (estimator_instances.cpp);
 // define BALLCHAIN_HEADER_ONLY to instantiate them in your own code instead.
 #ifndef BALLCHAIN_HEADER_ONLY
-extern template class ShapeFilter<Eigen::Dynamic>;
-extern template class ShapeFilter<12>;
+extern template class ShapeFilter<ConstantCurvature, Eigen::Dynamic>;
+extern template class ShapeFilter<ConstantCurvature, 12>;
 #endif
+
+/// The paper's filter: one constant-curvature section (state gamma, gamma_rate).
+template <int kNumChannels = Eigen::Dynamic>
+using CcShapeFilter = ShapeFilter<ConstantCurvature, kNumChannels>;
 
 }  // namespace ballchain

@@ -37,8 +37,10 @@ class FieldCsvError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-/// The header line for m sensors (no newline), with or without the t_s column.
-std::string field_csv_header(int num_sensors, bool with_time = false);
+/// The header line for m sensors (no newline), with or without the t_s column
+/// and the label columns phi_deg, psi_deg (the constant-curvature model's shape:
+/// a file without them is unlabelled, valid for estimate).
+std::string field_csv_header(int num_sensors, bool with_time = false, bool with_labels = true);
 /// The largest field data read (a file, or a stream such as stdin): 256 MiB,
 /// some 25 minutes of four sensors at 500 Hz written at full precision.
 inline constexpr std::size_t kMaxFieldCsvBytes = std::size_t{256} << 20;

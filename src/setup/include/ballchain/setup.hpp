@@ -78,6 +78,9 @@ struct SensorSpec {
 struct Setup {
   std::string name;
   ChainSpec chain;
+  /// The optional `shape_model:` block (type: one of shipped_shape_models());
+  /// absent: constant curvature, what every older file means.
+  ShapeModelSpec shape_model;
   Eigen::Isometry3d world_T_base = Eigen::Isometry3d::Identity();
   std::vector<SensorSpec> sensors;
   EstimatorOptions estimator;

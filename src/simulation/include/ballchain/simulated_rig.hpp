@@ -94,7 +94,7 @@ class SimulatedRig {
 
  private:
   Setup truth_;
-  FieldModel model_;
+  CcFieldModel model_;
   RigErrorModel errors_;
   Eigen::VectorXd noise_T_, lsb_T_;
   Eigen::VectorXd background_T_;

@@ -62,7 +62,7 @@ inline constexpr std::int8_t kSourcePerFrame = 0, kSourceFilter = 1, kSourceTrut
 const char* status_text(const shape_t& m);
 /// The ground-truth shape_t of gamma from the model (covariance, cost and
 /// latency, chi and iterations 0; status 0).
-shape_t truth_message(const FieldModel& model, const Eigen::Vector2d& gamma, std::int64_t utime,
+shape_t truth_message(const CcFieldModel& model, const Eigen::Vector2d& gamma, std::int64_t utime,
                       std::int32_t seq);
 
 }  // namespace ballchain::lcm

@@ -18,11 +18,14 @@ namespace ballchain::lcm {
 
 /// kUndecodable: not this type (size, fingerprint). kMalformed: the decoder
 /// threw, or a count is beyond its limit (raw_field_t: num_sensors in
-/// [0, io::kMaxSensors]; shape_t: num_balls in [0, kMaxBallsInMessage]).
+/// [0, io::kMaxSensors]; shape_t: num_balls in [0, kMaxBallsInMessage],
+/// num_params in [0, kMaxParamsInMessage]).
 enum class Decoded { kOk, kUndecodable, kMalformed };
 
-/// FieldModel::kMaxBalls (checked in convert.cpp; this header has no Eigen).
+/// kMaxBalls (checked in convert.cpp; this header has no Eigen).
 inline constexpr int kMaxBallsInMessage = 128;
+/// kMaxShapeParams (checked in convert.cpp).
+inline constexpr int kMaxParamsInMessage = 12;
 
 namespace detail {
 template <typename Message, typename CountsOk>
@@ -44,7 +47,8 @@ inline Decoded decode_checked(const void* data, int size, raw_field_t& out) {
 
 inline Decoded decode_checked(const void* data, int size, shape_t& out) {
   return detail::decode_with(data, size, out, [](const shape_t& m) {
-    return m.num_balls >= 0 && m.num_balls <= kMaxBallsInMessage;
+    return m.num_balls >= 0 && m.num_balls <= kMaxBallsInMessage && m.num_params >= 0 &&
+           m.num_params <= kMaxParamsInMessage;
   });
 }
 
