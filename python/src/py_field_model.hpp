@@ -15,25 +15,18 @@ namespace ballchain::python {
 /// comparisons with other field codes, such as magpylib's spheres).
 class PyFieldModel : public CcFieldModel {
  public:
-  explicit PyFieldModel(const RigModel& rig)
-      : CcFieldModel(rig),
-        ball_diameter_m_(rig.chain.ball_diameter_m),
-        world_R_base_(rig.world_T_base.linear()),
-        moment_Am2_(rig.chain.moment_Am2) {}
+  explicit PyFieldModel(const RigModel& rig) : CcFieldModel(rig), moment_Am2_(rig.chain.moment_Am2) {}
 
   /// Ball moments mu_k t_k, world frame, A m^2: (num_balls, 3).
   RowMatrix moments_Am2(const Eigen::Vector2d& gamma) const {
     RowMatrix out(num_balls(), 3);
-    walk_chain<double>(gamma, num_balls(), ball_diameter_m_, world_R_base_, false,
-                       [&](int k, const ChainPoint<double>& point) {
-                         out.row(k - 1) = moment_Am2_[k - 1] * point.t.transpose();
-                       });
+    shape_model().walk(gamma, false, [&](int k, const BallPoint<double, 2>& point) {
+      out.row(k - 1) = moment_Am2_[k - 1] * point.t.transpose();
+    });
     return out;
   }
 
  private:
-  double ball_diameter_m_;
-  Eigen::Matrix3d world_R_base_;
   std::vector<double> moment_Am2_;
 };
 

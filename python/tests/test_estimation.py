@@ -31,6 +31,19 @@ def test_estimate_recovers_the_shape_without_noise(setup_I):
         assert e.cold_start and e.iterations > 0 and 0 < e.chi <= 1
 
 
+def test_an_estimate_names_its_model_and_parameters(setup_I):
+    model = bc.FieldModel(setup_I)
+    estimator, filt = bc.ShapeEstimator(setup_I), bc.ShapeFilter(setup_I)
+    gamma = bc.gamma_from_phi_psi(0.4, 1.2)
+    e = estimator.estimate(model.field(gamma))
+    assert e.model == "constant_curvature" and e.param_names == ["gamma_x", "gamma_y"]
+    np.testing.assert_array_equal(e.params, e.gamma)
+    assert e.params_cov.shape == (2, 2) and e.params_std.shape == (2,)
+    np.testing.assert_allclose(e.params_std, np.sqrt(np.diag(e.params_cov)))
+    f = filt.update(model.field(gamma), t_s=0.0)
+    assert f.model == "constant_curvature" and f.params_rate.shape == (2,)
+
+
 def test_track_follows_a_noisy_run(setup_I, run_I):
     t, gammas, truth_tip, q = run_I
     estimator = bc.ShapeEstimator(setup_I)

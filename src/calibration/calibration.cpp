@@ -74,9 +74,9 @@ struct FrameGeometry {
 
 FrameGeometry frame_geometry(const Setup& setup, const Eigen::Vector2d& gamma) {
   FrameGeometry g;
-  walk_chain<double>(gamma, setup.chain.num_balls, setup.chain.ball_diameter_m, setup.world_T_base.linear(), false,
-                     [&g](int, const ChainPoint<double>& point) {
-                       g.c_m.push_back(point.c);
+  walk_chain<double>(gamma, setup.chain.num_balls, setup.chain.ball_diameter_m, setup.world_T_base.linear(),
+                     Eigen::Vector3d::Zero(), false, [&g](int, const ChainPoint<double>& point) {
+                       g.c_m.push_back(point.p);
                        g.v.push_back(point.t);
                      });
   return g;

@@ -19,6 +19,7 @@
 #include <cmath>
 
 #include "ballchain/dipole.hpp"
+#include "ballchain/shape_model.hpp"
 
 namespace ballchain {
 
@@ -144,33 +145,31 @@ Vector3<T> tangent_in_base(const Vector2<T>& gamma, double a, const BendTerms<T>
   return Vector3<T>(aa * gy * b.sinc_theta, -aa * gx * b.sinc_theta, b.cos_theta);
 }
 
-/// One ball of a walk along the chain (world axes, before the base offset).
+/// One ball of a walk along the chain: centre p = p_base + d sum_{i<=k} t_i,
+/// unit tangent (and magnetisation direction) t = R_B u_k, world axes, and
+/// (with_jacobian only) J_p_x = dp/dgamma, J_t_x = dt/dgamma.
 template <typename T>
-struct ChainPoint {
-  Vector3<T> c;                  ///< centre minus the base point: d sum_{i<=k} t_i, m
-  Vector3<T> t;                  ///< unit tangent (and magnetisation direction) R_B u_k
-  Eigen::Matrix<T, 3, 2> dc_gamma;  ///< dc / dgamma (with_jacobian only)
-  Eigen::Matrix<T, 3, 2> dt_gamma;  ///< dt / dgamma (with_jacobian only)
-};
+using ChainPoint = BallPoint<T, 2>;
 
 /// The one walk along the chain, base to tip: calls visit(k, point) for
-/// ball k = 1..n. The field model, the tip and the calibration all use it.
+/// ball k = 1..n. ConstantCurvature's walk (the field model, the tip) and
+/// the calibration (p_base 0: offsets from the base) use it.
 template <typename T, typename Visit>
 void walk_chain(const Vector2<T>& gamma, int num_balls, double ball_diameter_m, const Matrix3<T>& world_R_base,
-                bool with_jacobian, Visit&& visit) {
+                const Vector3<T>& p_base, bool with_jacobian, Visit&& visit) {
   ChainPoint<T> point;
-  point.c.setZero();
-  point.dc_gamma.setZero();
+  point.p = p_base;
+  point.J_p_x.setZero();
   Eigen::Matrix<T, 3, 2> J_u_gamma;
   const T d = T(ball_diameter_m);
   BendSequence<T> bends(gamma.squaredNorm(), num_balls);
   for (int k = 1; k <= num_balls; ++k) {
     const double a = static_cast<double>(k) / num_balls;
     point.t = world_R_base * tangent_in_base(gamma, a, bends.next(), with_jacobian ? &J_u_gamma : nullptr);
-    point.c += d * point.t;
+    point.p += d * point.t;
     if (with_jacobian) {
-      point.dt_gamma = world_R_base * J_u_gamma;
-      point.dc_gamma += d * point.dt_gamma;
+      point.J_t_x = world_R_base * J_u_gamma;
+      point.J_p_x += d * point.J_t_x;
     }
     visit(k, static_cast<const ChainPoint<T>&>(point));
   }

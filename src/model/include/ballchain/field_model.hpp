@@ -105,38 +105,22 @@ class FieldModel {
     const bool with_jacobian = static_cast<bool>(J_q_x);
     JacobianMap J = with_jacobian ? J_q_x.prepare(num_channels(), kDim)
                                   : JacobianMap(nullptr, 0, kDim, Eigen::Stride<Eigen::Dynamic, Eigen::Dynamic>(1, 1));
-    // The walk fills a chunk of balls; each full chunk (and the last) is
-    // summed into every sensor's world-frame field, the per-sensor sum over
-    // the chunk in registers. Rotated into the sensor frames, with the
-    // mu0/(4 pi) factor, once at the end.
+    // The walk fills a chunk of balls; a full chunk (long chains only) is
+    // summed into every sensor's world-frame field, and the last one with
+    // the rotation into the sensor frames and the mu0/(4 pi) factor.
     BallState<T> chunk[kBallChunk];
     int in_chunk = 0;
     bool first_chunk = true;
-    auto flush = [&]() {
-      for (int j = 0; j < num_sensors(); ++j) {
-        const Vector3<T> p_s = world_p_sensor_m_.col(j).cast<T>();
-        Vector3<T> B = Vector3<T>::Zero();
-        JacobianRows<T> dB = JacobianRows<T>::Zero();
-        for (int c = 0; c < in_chunk; ++c) {
-          const BallState<T>& ball = chunk[c];
-          const Vector3<T> r = p_s - ball.p;
-          const DipoleTerms<T> terms = dipole_terms(r, ball.m);
-          B += dipole_field_unscaled(terms, r, ball.m);
-          // dB = J_B_r (-dp) + J_B_m dm, all kDim columns at once.
-          if (with_jacobian) add_dipole_jacobian_unscaled(terms, r, ball.m, ball.minus_dp, ball.dm, dB);
-        }
-        if (first_chunk) {
-          q_T.template segment<3>(3 * j) = B;
-          if (with_jacobian) J.template block<3, kDim>(3 * j, 0) = dB;
-        } else {
-          q_T.template segment<3>(3 * j) += B;
-          if (with_jacobian) J.template block<3, kDim>(3 * j, 0) += dB;
-        }
-      }
-      first_chunk = false;
-      in_chunk = 0;
-    };
     shape_.walk(x, with_jacobian, [&](int k, const BallPoint<T, kDim>& point) {
+      if (in_chunk == kBallChunk) {
+        if (first_chunk) {
+          add_chunk<true, false>(chunk, in_chunk, with_jacobian, q_T, J);
+        } else {
+          add_chunk<false, false>(chunk, in_chunk, with_jacobian, q_T, J);
+        }
+        first_chunk = false;
+        in_chunk = 0;
+      }
       const T mu = T(moment_Am2_[k - 1]);
       BallState<T>& ball = chunk[in_chunk++];
       ball.p = point.p;
@@ -145,18 +129,11 @@ class FieldModel {
         ball.minus_dp = -point.J_p_x;
         ball.dm = mu * point.J_t_x;
       }
-      if (in_chunk == kBallChunk) flush();
     });
-    if (in_chunk > 0 || first_chunk) flush();
-    // World frame -> sensor frame, and the mu0/(4 pi) factor once.
-    for (int j = 0; j < num_sensors(); ++j) {
-      const Matrix3<T> sensor_R_world = T(kMu0Over4Pi) * world_R_sensor_[j].transpose().cast<T>();
-      const Vector3<T> B = q_T.template segment<3>(3 * j);
-      q_T.template segment<3>(3 * j) = sensor_R_world * B;
-      if (with_jacobian) {
-        const JacobianRows<T> dB = J.template block<3, kDim>(3 * j, 0);
-        J.template block<3, kDim>(3 * j, 0) = sensor_R_world * dB;
-      }
+    if (first_chunk) {
+      add_chunk<true, true>(chunk, in_chunk, with_jacobian, q_T, J);  // chains up to kBallChunk balls
+    } else {
+      add_chunk<false, true>(chunk, in_chunk, with_jacobian, q_T, J);
     }
   }
 
@@ -196,7 +173,7 @@ class FieldModel {
   /// constructor (fixed-capacity ball arrays).
   static constexpr int kMaxBalls = ballchain::kMaxBalls;
   /// Balls summed per pass over the sensors (stack: kBallChunk ball states).
-  static constexpr int kBallChunk = 8;
+  static constexpr int kBallChunk = 16;
 
  private:
   // Row-major 3 x kDim: with kDim = 2 each line of the Jacobian kernel is
@@ -210,6 +187,41 @@ class FieldModel {
     JacobianRows<T> minus_dp;  // -dp/dx
     JacobianRows<T> dm;        // dm/dx
   };
+
+  // Sums n balls' fields (and their Jacobians) at every sensor, in registers
+  // per sensor, onto what earlier chunks left in q_T / J (world frame,
+  // unscaled) or in place of it (first); the last chunk also rotates into
+  // the sensor frame and applies mu0/(4 pi).
+  template <bool kFirst, bool kLast, typename T, typename DerivedQ, typename JacobianMap>
+  void add_chunk(const BallState<T>* chunk, int n, bool with_jacobian, Eigen::MatrixBase<DerivedQ>& q_T,
+                 JacobianMap& J) const {
+    for (int j = 0; j < num_sensors(); ++j) {
+      const Vector3<T> p_s = world_p_sensor_m_.col(j).cast<T>();
+      Vector3<T> B = Vector3<T>::Zero();
+      JacobianRows<T> dB = JacobianRows<T>::Zero();
+      if constexpr (!kFirst) {
+        B = q_T.template segment<3>(3 * j);
+        if (with_jacobian) dB = J.template block<3, kDim>(3 * j, 0);
+      }
+      for (int c = 0; c < n; ++c) {
+        const BallState<T>& ball = chunk[c];
+        const Vector3<T> r = p_s - ball.p;
+        const DipoleTerms<T> terms = dipole_terms(r, ball.m);
+        B += dipole_field_unscaled(terms, r, ball.m);
+        // dB = J_B_r (-dp) + J_B_m dm, all kDim columns at once.
+        if (with_jacobian) add_dipole_jacobian_unscaled(terms, r, ball.m, ball.minus_dp, ball.dm, dB);
+      }
+      if constexpr (kLast) {
+        // World frame -> sensor frame, and the mu0/(4 pi) factor once.
+        const Matrix3<T> sensor_R_world = T(kMu0Over4Pi) * world_R_sensor_[j].transpose().cast<T>();
+        q_T.template segment<3>(3 * j) = sensor_R_world * B;
+        if (with_jacobian) J.template block<3, kDim>(3 * j, 0) = sensor_R_world * dB;
+      } else {
+        q_T.template segment<3>(3 * j) = B;
+        if (with_jacobian) J.template block<3, kDim>(3 * j, 0) = dB;
+      }
+    }
+  }
 
   M shape_;
   int num_balls_;

@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <utility>
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
@@ -45,18 +46,8 @@ class ConstantCurvature {
 
   template <typename T, typename Visit>
   void walk(const Eigen::Matrix<T, 2, 1>& gamma, bool with_jacobian, Visit&& visit) const {
-    const Vector3<T> p_base = world_p_base_m_.cast<T>();
-    BallPoint<T, 2> ball;
-    walk_chain<T>(gamma, num_balls_, ball_diameter_m_, world_R_base_.cast<T>(), with_jacobian,
-                  [&](int k, const ChainPoint<T>& point) {
-                    ball.p = p_base + point.c;
-                    ball.t = point.t;
-                    if (with_jacobian) {
-                      ball.J_p_x = point.dc_gamma;
-                      ball.J_t_x = point.dt_gamma;
-                    }
-                    visit(k, static_cast<const BallPoint<T, 2>&>(ball));
-                  });
+    walk_chain<T>(gamma, num_balls_, ball_diameter_m_, world_R_base_.cast<T>(), world_p_base_m_.cast<T>(),
+                  with_jacobian, std::forward<Visit>(visit));
   }
 
   Params plus(const Params& x, const Params& delta) const { return x + delta; }
