@@ -63,9 +63,12 @@ def main():
                     % (msg.device_connected, msg.frames_ok, msg.frames_rejected, msg.frames_bad_crc,
                        msg.frames_malformed, msg.frames_dropped,
                        msg.samples_saturated, msg.frame_rate_hz, msg.latency_p50_us, msg.latency_max_us))
+        params = " ".join("%.4g" % p for p in msg.params)
         return ("seq %8d  phi %7.1f deg  psi %6.1f deg  tip (%6.1f, %6.1f, %6.1f) mm  status %d  latency %4d us"
+                "  %s [%s]"
                 % (msg.seq, math.degrees(msg.phi_rad), math.degrees(msg.psi_rad),
-                   1e3 * msg.tip_m[0], 1e3 * msg.tip_m[1], 1e3 * msg.tip_m[2], msg.status, msg.latency_us))
+                   1e3 * msg.tip_m[0], 1e3 * msg.tip_m[1], 1e3 * msg.tip_m[2], msg.status, msg.latency_us,
+                   msg.model, params))
 
     msg_type = raw_field_t if args.channel.endswith("RAW") else (
         status_t if args.channel.endswith("STATUS") else shape_t)

@@ -42,6 +42,9 @@ def test_an_estimate_names_its_model_and_parameters(setup_I):
     np.testing.assert_allclose(e.params_std, np.sqrt(np.diag(e.params_cov)))
     f = filt.update(model.field(gamma), t_s=0.0)
     assert f.model == "constant_curvature" and f.params_rate.shape == (2,)
+    # Nothing known: infinite spread, never a 0 that reads as certain.
+    bad = estimator.estimate(np.full(12, np.nan))
+    assert bad.status == "invalid_input" and np.all(np.isinf(bad.params_std))
 
 
 def test_track_follows_a_noisy_run(setup_I, run_I):

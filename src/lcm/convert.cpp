@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <string>
 #include <vector>
 
 #include "ballchain/chain_kinematics.hpp"
@@ -114,7 +115,7 @@ shape_t to_message(const FilterEstimate& f, std::int64_t utime, std::int32_t seq
   msg.source = kSourceFilter;
   msg.filter_status = static_cast<std::int8_t>(f.status);
   for (int i = 0; i < msg.num_params && i < f.params_rate.size(); ++i) msg.params_rate[i] = f.params_rate[i];
-  if (is_constant_curvature(f.shape.model)) {
+  if (is_constant_curvature(f.shape.model) && f.params_rate.size() == 2) {
     msg.gamma_rate[0] = f.params_rate[0];
     msg.gamma_rate[1] = f.params_rate[1];
   }
@@ -136,36 +137,44 @@ shape_t truth_message(const CcFieldModel& model, const Eigen::Vector2d& gamma, s
   return msg;
 }
 
+namespace {
+
+// The library's status words (to_string of EstimateStatus and FilterStatus),
+// a filter estimate's prefixed "filter: ": built once, static storage.
+struct StatusWords {
+  static constexpr int kCodes = 16;
+  std::string estimate[kCodes], filter_estimate[kCodes], filter[kCodes];
+  StatusWords() {
+    for (int c = 0; c < kCodes; ++c) {
+      estimate[c] = to_string(static_cast<EstimateStatus>(c));
+      filter_estimate[c] = "filter: " + estimate[c];
+      filter[c] = std::string("filter: ") + to_string(static_cast<FilterStatus>(c));
+    }
+  }
+};
+
+const StatusWords& status_words() {
+  static const StatusWords words;
+  return words;
+}
+
+bool in_range(int code) { return code >= 0 && code < StatusWords::kCodes; }
+
+}  // namespace
+
 const char* status_text(const shape_t& m) {
+  const StatusWords& w = status_words();
   if (m.source == kSourceFilter) {
     // The estimate's verdict first: a filter step on data that fit no shape.
-    switch (m.status) {
-      case 5: return "filter: model-mismatch";
-      case 6: return "filter: no-signal";
-      case 7: return "filter: unobservable";
-      default: break;
+    const auto status = static_cast<EstimateStatus>(m.status);
+    if (status == EstimateStatus::kModelMismatch || status == EstimateStatus::kNoSignal ||
+        status == EstimateStatus::kUnobservable) {
+      return w.filter_estimate[m.status].c_str();
     }
-    switch (m.filter_status) {
-      case 0: return "filter: updated";
-      case 1: return "filter: gated";
-      case 2: return "filter: predicted";
-      case 3: return "filter: initialised";
-      case 4: return "filter: re-initialised";
-      case 5: return "filter: not-initialised";
-      case 6: return "filter: time-fault";
-      default: return "filter: ?";
-    }
+    return in_range(m.filter_status) ? w.filter[m.filter_status].c_str() : "filter: unknown";
   }
-  switch (m.status) {
-    case 0: return m.lost_track_recovered ? "recovered" : "converged";
-    case 1: return "iter-limit";
-    case 2: return "invalid";
-    case 4: return "failure";
-    case 5: return "model-mismatch";
-    case 6: return "no-signal";
-    case 7: return "unobservable";
-    default: return "?";
-  }
+  if (m.status == static_cast<std::int8_t>(EstimateStatus::kConverged) && m.lost_track_recovered) return "recovered";
+  return in_range(m.status) ? w.estimate[m.status].c_str() : "unknown";
 }
 
 static_assert(kMaxBallsInMessage == kMaxBalls, "decode_checked.hpp: the model's ball limit");

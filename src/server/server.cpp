@@ -80,14 +80,14 @@ class FrameEstimator {
 
 const char* sensor_status_name(int status) {
   switch (status) {
-    case 1: return "missing (address not acknowledged)";
-    case 2: return "bus error or timeout";
-    case 3: return "device error (status byte ERROR)";
-    case 4: return "configuration error (register read-back mismatch)";
-    case 5: return "unsupported settings (HALLCONF is not 0xC)";
-    case 6: return "saturated (an axis at the limit of its counts: the field is beyond its GAIN_SEL/RES range)";
-    case 7: return "no sample (no conversion finished in time for the frame)";
-    case 8: return "sample time outside its frame (sample_utime after the frame's close or several conversion periods before it: a board clock or firmware fault)";
+    case BALLCHAIN_SENSOR_MISSING: return "missing (address not acknowledged)";
+    case BALLCHAIN_SENSOR_BUS_ERROR: return "bus error or timeout";
+    case BALLCHAIN_SENSOR_DEVICE_ERROR: return "device error (status byte ERROR)";
+    case BALLCHAIN_SENSOR_CONFIG_ERROR: return "configuration error (register read-back mismatch)";
+    case io::kSensorUnsupportedSettings: return "unsupported settings (HALLCONF is not 0xC)";
+    case BALLCHAIN_SENSOR_SATURATED: return "saturated (an axis at the limit of its counts: the field is beyond its GAIN_SEL/RES range)";
+    case BALLCHAIN_SENSOR_NO_SAMPLE: return "no sample (no conversion finished in time for the frame)";
+    case io::kSensorBadSampleTime: return "sample time outside its frame (sample_utime after the frame's close or several conversion periods before it: a board clock or firmware fault)";
     default: return "unknown status";
   }
 }

@@ -54,6 +54,7 @@ public class SpyTypesCheck implements LCMSubscriber {
       }
       if (channel.equals(prefix + "RAW")) checkRaw(cls, o);
       if (channel.equals(prefix + "STATUS")) cls.getField("samples_saturated").getLong(o);
+      if (channel.equals(prefix + "SHAPE")) checkShape(cls, o);
       decoded.put(channel, sb.toString());
       System.out.println(sb);
     } catch (Exception e) {
@@ -69,6 +70,19 @@ public class SpyTypesCheck implements LCMSubscriber {
     if (samples.length != n) problem = "RAW: " + samples.length + " sample times for " + n + " sensors";
     for (long t : samples) {
       if (close - t < 0 || close - t > 10000) problem = "RAW: sample_utime " + t + " vs board_utime " + close;
+    }
+  }
+
+  /** The shape model's id and one value per parameter (and per std, rate). */
+  private void checkShape(Class<?> cls, Object o) throws Exception {
+    String model = (String) cls.getField("model").get(o);
+    byte n = cls.getField("num_params").getByte(o);
+    double[] params = (double[]) cls.getField("params").get(o);
+    double[] std = (double[]) cls.getField("params_std").get(o);
+    double[] rate = (double[]) cls.getField("params_rate").get(o);
+    if (!"constant_curvature".equals(model) || n != 2 || params.length != n || std.length != n || rate.length != n) {
+      problem = "SHAPE: model '" + model + "' with " + n + " params (" + params.length + ", " + std.length + ", " +
+                rate.length + " values)";
     }
   }
 

@@ -25,7 +25,10 @@ JDK_JAVA_OPTIONS=-XX:+IgnoreUnrecognizedVMOptions "$java" -Djava.net.preferIPv4S
 # The Python example decodes the shape, raw and status streams too (without
 # the lcm module).
 if [ -n "${PRINT_SHAPES:-}" ] && command -v python3 >/dev/null; then
-  timeout 20 python3 "$PRINT_SHAPES" --lcm-url "$url" --channel SPY_SHAPE --count 3 --types "$PYTHON_TYPES"
+  timeout 20 python3 "$PRINT_SHAPES" --lcm-url "$url" --channel SPY_SHAPE --count 3 --types "$PYTHON_TYPES" |
+    tee "$work/shape.out"
+  # The shape model and its two parameters (gamma) ride in every SHAPE.
+  grep -Eq "constant_curvature \[[-0-9.e]+ [-0-9.e]+\]" "$work/shape.out"
   timeout 20 python3 "$PRINT_SHAPES" --lcm-url "$url" --channel SPY_RAW --count 2 --types "$PYTHON_TYPES" |
     tee "$work/raw.out"
   grep -q "conversions ended (100 75 50 25) us before the frame closed" "$work/raw.out"

@@ -108,6 +108,33 @@ TEST(LcmConvert, TruthShapeHasTheModelsBallsAndTip) {
   EXPECT_NEAR(straight.tip_m[2], 0.150 - 0.0635, 1e-12);
 }
 
+TEST(LcmConvert, StatusTextSpeaksTheLibrarysWords) {
+  ballchain::shape_t m{};
+  m.source = ballchain::lcm::kSourcePerFrame;
+  for (int s : {0, 1, 2, 4, 5, 6, 7}) {
+    m.status = static_cast<std::int8_t>(s);
+    EXPECT_STREQ(ballchain::lcm::status_text(m), to_string(static_cast<ballchain::EstimateStatus>(s)));
+  }
+  m.status = 0;
+  m.lost_track_recovered = true;
+  EXPECT_STREQ(ballchain::lcm::status_text(m), "recovered");
+  m.status = 3;  // retired: no version sends it
+  EXPECT_STREQ(ballchain::lcm::status_text(m), "unknown");
+  m.source = ballchain::lcm::kSourceFilter;
+  m.status = 0;
+  for (int f = 0; f <= 6; ++f) {  // every FilterStatus, not-initialised and time fault included
+    m.filter_status = static_cast<std::int8_t>(f);
+    EXPECT_EQ(std::string(ballchain::lcm::status_text(m)),
+              std::string("filter: ") + to_string(static_cast<ballchain::FilterStatus>(f)));
+  }
+  m.filter_status = 0;
+  m.status = 5;  // the estimate's verdict first
+  EXPECT_STREQ(ballchain::lcm::status_text(m), "filter: model_mismatch");
+  m.status = 0;
+  m.filter_status = 42;
+  EXPECT_STREQ(ballchain::lcm::status_text(m), "filter: unknown");
+}
+
 TEST(LcmConvert, AFilterEstimateCarriesItsParametersTheirSpreadAndRates) {
   const ballchain::RigModel rig = rig_model(ballchain::load_setup(std::string(BALLCHAIN_CALIB_DIR) + "/paper_config_I.yaml"));
   const ballchain::CcFieldModel model(rig);
@@ -131,6 +158,13 @@ TEST(LcmConvert, AFilterEstimateCarriesItsParametersTheirSpreadAndRates) {
     EXPECT_EQ(m.gamma_rate[i], f.params_rate[i]);
   }
   EXPECT_GT(std::hypot(m.params_rate[0], m.params_rate[1]), 1.0);  // psi rises at 5 rad/s
+  // A step with no state (a time fault without a solve): no rate, none invented.
+  ballchain::FilterEstimate bare;
+  bare.shape = f.shape;
+  const ballchain::shape_t b = ballchain::lcm::to_message(bare, 0, 0, 0);
+  ASSERT_EQ(b.params_rate.size(), 2u);
+  EXPECT_EQ(b.params_rate[0], 0.0);
+  EXPECT_EQ(b.gamma_rate[1], 0.0);
   // An unknown covariance goes out as -1, never a number that reads as certain.
   ballchain::ShapeEstimate unknown = f.shape;
   unknown.covariance_known = false;

@@ -66,13 +66,37 @@ Shipped<Template> make_shipped(const RigModel& rig, const Args&... args) {
   return Shipped<Template>(std::in_place_index<1>, rig, args...);
 }
 
+/// What AnyShapeEstimator and AnyShapeFilter share: the variant, and the
+/// questions every instantiation answers.
+template <template <typename, int> class Template>
+class AnyShipped {
+ public:
+  int num_channels() const {
+    return std::visit([](const auto& e) { return e.impl.num_channels(); }, impl_);
+  }
+  const ShapeModelInfo& model_info() const {
+    return std::visit([](const auto& e) -> const ShapeModelInfo& { return decltype(e.impl)::ShapeModel::info(); },
+                      impl_);
+  }
+  /// The typed instance: f(Template<M, N>&).
+  template <typename F>
+  decltype(auto) visit(F&& f) {
+    return std::visit([&](auto& e) -> decltype(auto) { return f(e.impl); }, impl_);
+  }
+
+ protected:
+  template <typename... Args>
+  explicit AnyShipped(const RigModel& rig, const Args&... args) : impl_(make_shipped<Template>(rig, args...)) {}
+  Shipped<Template> impl_;
+};
+
 }  // namespace detail
 
-class AnyShapeEstimator {
+class AnyShapeEstimator : public detail::AnyShipped<ShapeEstimator> {
  public:
   /// Throws std::invalid_argument for an unknown shape model and whatever
   /// ShapeEstimator's constructor throws.
-  explicit AnyShapeEstimator(const RigModel& rig) : impl_(detail::make_shipped<ShapeEstimator>(rig)) {}
+  explicit AnyShapeEstimator(const RigModel& rig) : AnyShipped(rig) {}
 
   /// As ShapeEstimator::track / estimate; q_T has num_channels() entries.
   [[nodiscard]] ShapeEstimate track(const Eigen::Ref<const Eigen::VectorXd>& q_T) {
@@ -81,29 +105,15 @@ class AnyShapeEstimator {
   [[nodiscard]] ShapeEstimate estimate(const Eigen::Ref<const Eigen::VectorXd>& q_T) {
     return std::visit([&](auto& e) { return e.impl.estimate(e.sample(q_T)); }, impl_);
   }
-  int num_channels() const {
-    return std::visit([](const auto& e) { return e.impl.num_channels(); }, impl_);
-  }
   int grid_size() const {
     return std::visit([](const auto& e) { return e.impl.grid_size(); }, impl_);
   }
-  const ShapeModelInfo& model_info() const {
-    return std::visit([](const auto& e) -> const ShapeModelInfo& { return decltype(e.impl)::ShapeModel::info(); }, impl_);
-  }
-  /// The typed estimator: f(ShapeEstimator<M, N>&).
-  template <typename F>
-  decltype(auto) visit(F&& f) {
-    return std::visit([&](auto& e) -> decltype(auto) { return f(e.impl); }, impl_);
-  }
-
- private:
-  detail::Shipped<ShapeEstimator> impl_;
 };
 
-class AnyShapeFilter {
+class AnyShapeFilter : public detail::AnyShipped<ShapeFilter> {
  public:
-  AnyShapeFilter(const RigModel& rig, const FilterOptions& options = FilterOptions())
-      : impl_(detail::make_shipped<ShapeFilter>(rig, options)) {}
+  explicit AnyShapeFilter(const RigModel& rig, const FilterOptions& options = FilterOptions())
+      : AnyShipped(rig, options) {}
 
   /// As ShapeFilter::update.
   [[nodiscard]] FilterEstimate update(const Eigen::Ref<const Eigen::VectorXd>& q_T, double t_s,
@@ -113,20 +123,6 @@ class AnyShapeFilter {
   void reset() {
     std::visit([](auto& f) { f.impl.reset(); }, impl_);
   }
-  int num_channels() const {
-    return std::visit([](const auto& f) { return f.impl.num_channels(); }, impl_);
-  }
-  const ShapeModelInfo& model_info() const {
-    return std::visit([](const auto& f) -> const ShapeModelInfo& { return decltype(f.impl)::ShapeModel::info(); }, impl_);
-  }
-  /// The typed filter: f(ShapeFilter<M, N>&).
-  template <typename F>
-  decltype(auto) visit(F&& f) {
-    return std::visit([&](auto& e) -> decltype(auto) { return f(e.impl); }, impl_);
-  }
-
- private:
-  detail::Shipped<ShapeFilter> impl_;
 };
 
 /// Filters and smooths a recording with the rig's shape model (dynamic

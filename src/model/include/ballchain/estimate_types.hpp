@@ -6,6 +6,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <limits>
 
 #include "ballchain/shape_model.hpp"
 
@@ -61,7 +62,7 @@ struct ShapeEstimate {
   bool usable() const { return status == EstimateStatus::kConverged; }
   /// The shape model (id, parameter names and units; static storage) and
   /// its parameters x, model->dim entries in the model's units (CC: gamma,
-  /// rad; ConstantCurvature::phi_rad / psi_rad give its angles).
+  /// rad; phi_from_gamma / psi_from_gamma give its angles).
   const ShapeModelInfo* model = nullptr;
   ShapeParams params;
   Eigen::Vector3d tip_m = Eigen::Vector3d::Zero();
@@ -105,8 +106,13 @@ struct ShapeEstimate {
   ShapeParams runner_up_params;
 
   /// Standard deviation of each parameter (sqrt of params_cov's diagonal;
-  /// infinite when unknown).
-  ShapeParams params_std() const { return params_cov.diagonal().cwiseMax(0.0).cwiseSqrt(); }
+  /// infinite when the covariance is not known, never a 0 that reads as certain).
+  ShapeParams params_std() const {
+    if (!covariance_known || params_cov.rows() != params.size()) {
+      return ShapeParams::Constant(params.size(), std::numeric_limits<double>::infinity());
+    }
+    return params_cov.diagonal().cwiseMax(0.0).cwiseSqrt();
+  }
 };
 
 inline const char* to_string(EstimateStatus status) {

@@ -75,6 +75,10 @@ class FieldModel {
         throw std::invalid_argument("FieldModel: a sensor pose is not finite");
       }
     }
+    if (M::info().dim != kDim) {
+      throw std::invalid_argument(std::string("FieldModel: the shape model ") + M::info().id + "'s info() names " +
+                                  std::to_string(M::info().dim) + " parameters, kDim is " + std::to_string(kDim));
+    }
     if (shape_.num_balls() != num_balls_) {
       throw std::invalid_argument(std::string("FieldModel: the shape model ") + M::info().id + " has " +
                                   std::to_string(shape_.num_balls()) + " balls, the chain " + std::to_string(num_balls_));

@@ -285,13 +285,14 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
   mismatch_bound_.assign(n + 1, 0.0);
   for (int k = 1; k <= n; ++k) mismatch_bound_[k] = detail::chi_square_quantile_upper(k, kMismatchTailProbability);
   for (const RegionGain& g : rig.region_gains) {
-    // Algorithm 1's table is indexed by the paper's gamma: 2-parameter models only.
-    if constexpr (kDim == 2) {
+    // Algorithm 1's table is indexed by the paper's gamma: constant curvature only.
+    if constexpr (std::is_same_v<M, ConstantCurvature>) {
       region_centres_.push_back(g.gamma);
       region_gains_.push_back(g.gain);
     } else {
-      throw std::invalid_argument(std::string("ShapeEstimator: region_gains need a 2-parameter model, ") +
-                                  M::info().id + " has " + std::to_string(kDim));
+      throw std::invalid_argument(std::string("ShapeEstimator: region_gains are constant curvature's (gamma), the "
+                                              "model is ") +
+                                  M::info().id);
     }
   }
   grid_x_ = shape_model().seeds(options_);

@@ -817,6 +817,8 @@ void ShapeFilter<M, N>::time_fault(FilterEstimate& out) {
   out.status = FilterStatus::kTimeFault;
   adopt_report(frame, out);
   if (!has_solution(frame)) {  // nothing to report but the solve's status
+    out.params_rate.setZero(kDim);
+    out.state_cov.setZero(kStateDim, kStateDim);
     record_ = Record();
     record_.t_s = out.t_s;
     record_.dt_s = out.dt_s;

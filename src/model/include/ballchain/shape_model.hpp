@@ -33,14 +33,15 @@
 //     Estimator and filter step and difference only through these.
 //
 //   double bound_excess(const Params& x, Params* outward_normal) const;
-//     How far x lies outside the model's feasible set (<= 0 inside), and,
-//     when asked, the outward unit normal of the nearest bound (0 for an
-//     unbounded model): the filter projects its state onto that bound in its
-//     covariance metric and removes a rate that points out through it.
+//     How far x lies outside the model's feasible set (< 0 inside; an
+//     unbounded model returns -infinity, so nothing is ever on its bound),
+//     and, when asked, the outward unit normal of the nearest bound (0 for
+//     an unbounded model): the filter projects its state onto that bound in
+//     its covariance metric and removes a rate that points out through it.
 //   bool project(Params& x) const;
 //     Moves x onto the feasible set when outside (idempotent); true if moved.
 //
-//   static constexpr int kBoundaryDim;   // 0: no bound; else kDim - 1
+//   static constexpr int kBoundaryDim;   // 0: no bound, or bounds that are points; else kDim - 1
 //   using BoundaryParams = Eigen::Matrix<double, kBoundaryDim, 1>;  (kBoundaryDim > 0)
 //   BoundaryParams to_boundary(const Params& x) const;
 //   Params from_boundary(const BoundaryParams& y, const Params& anchor,
@@ -48,6 +49,7 @@
 //     The boundary chart: when an unconstrained solve ends outside, the
 //     estimator re-solves on the bound in these coordinates (anchor: the
 //     outside point, naming the bound). CC: the circle |gamma| = pi in phi.
+//     With kBoundaryDim 0 the estimator projects the point onto the bound.
 //
 //   std::vector<Params> seeds(const EstimatorOptions& options) const;
 //   double seed_separation(const EstimatorOptions& options) const;
@@ -192,7 +194,8 @@ constexpr bool check_shape_model() {
   static_assert(detail::has_seeds<M>::value,
                 "shape model: needs std::vector<Params> seeds(const EstimatorOptions&) and "
                 "double seed_separation(const EstimatorOptions&) const");
-  static_assert(detail::has_boundary_dim<M>::value, "shape model: needs static constexpr int kBoundaryDim (0: no bound)");
+  static_assert(detail::has_boundary_dim<M>::value,
+                "shape model: needs static constexpr int kBoundaryDim (0: no bound or point bounds)");
   if constexpr (detail::has_boundary_dim<M>::value && detail::has_dim<M>::value) {
     static_assert(M::kBoundaryDim == 0 || M::kBoundaryDim == M::kDim - 1, "shape model: kBoundaryDim is 0 or kDim - 1");
     if constexpr (M::kBoundaryDim > 0) {

@@ -50,15 +50,18 @@ raw_field_t to_message(const io::RawField& field);
 /// An estimate as a shape_t: utime is when its field was measured (host
 /// epoch, us), seq the frame's, latency_us from utime to publication.
 shape_t to_message(const ShapeEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
-/// The filter's estimate: its posterior, filter_status and gamma_rate.
+/// The filter's estimate: its posterior, filter_status and params_rate (gamma_rate).
 shape_t to_message(const FilterEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
 /// ShapeEstimate::usable() of a received message: its solve converged.
 inline bool usable(const shape_t& m) { return m.status == static_cast<std::int8_t>(EstimateStatus::kConverged); }
 /// shape_t.source values.
 inline constexpr std::int8_t kSourcePerFrame = 0, kSourceFilter = 1, kSourceTruth = 2;
-/// What a received estimate's status says, in a word or two (the filter's
-/// step for a filter estimate, e.g. "filter: gated"; "converged", "no-signal",
-/// ... otherwise): the monitor's status column and the view's status line.
+/// What a received estimate's status says, in the library's words
+/// (to_string): the filter's step for a filter estimate, e.g. "filter:
+/// gated" (or its verdict, "filter: model_mismatch"); "converged",
+/// "recovered" (converged after a lost track), "no_signal", ... otherwise;
+/// "unknown" for a code no version has. The monitor's status column and the
+/// view's status line.
 const char* status_text(const shape_t& m);
 /// The ground-truth shape_t of gamma from the model (covariance, cost and
 /// latency, chi and iterations 0; status 0).
