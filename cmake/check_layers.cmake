@@ -15,10 +15,20 @@ set(allowed_wire        wire)
 set(allowed_io          wire io)
 set(allowed_lcm         model setup wire io lcm)
 set(allowed_server      model setup wire io lcm server)
-set(layers model setup simulation calibration analysis wire io lcm server)
+# Above the libraries: the programs, the Python module (the core layers
+# only: it binds ballchain::core, never the host layers) and the simulated
+# boards of sim/ (the model, the setup, the wire; not the host's io, lcm or
+# server).
+set(allowed_apps        model setup simulation calibration analysis wire io lcm server)
+set(allowed_python      model setup simulation calibration analysis)
+set(allowed_sim         model setup simulation wire)
+set(layers model setup simulation calibration analysis wire io lcm server apps python sim)
 
 # Where each layer's code lives.
 set(dir_wire ${SOURCE_DIR}/firmware/ballchain_board/src/wire)
+set(dir_apps ${SOURCE_DIR}/apps)
+set(dir_python ${SOURCE_DIR}/python/src)
+set(dir_sim ${SOURCE_DIR}/sim)
 foreach(layer ${layers})
   if(NOT DEFINED dir_${layer})
     set(dir_${layer} ${SOURCE_DIR}/src/${layer})
@@ -35,6 +45,7 @@ foreach(layer ${layers})
   endif()
 endforeach()
 set(owner_ballchain/wire.h wire)  # the build tree's forwarding header
+set(owner_ballchain/version.hpp model)  # generated (cmake/version.hpp.in) into the model's include path
 
 set(violations "")
 set(checked 0)

@@ -97,6 +97,12 @@ std::string sensitivity_options_error(const SensitivityOptions& options) {
   return first_breach("psi_deg", options.psi_deg, finite, "finite");
 }
 
+bool SensitivityOptions::IsValid(std::string* error) const {
+  const std::string why = sensitivity_options_error(*this);
+  if (error != nullptr) *error = why;
+  return why.empty();
+}
+
 std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const SensitivityOptions& options) {
   if (const std::string error = sensitivity_options_error(options); !error.empty()) throw std::invalid_argument(error);
   // The Monte Carlo's noise is the same on x, y and z (a fraction of |q|, or
@@ -374,12 +380,7 @@ EstimatorErrors all_holds(const RunErrors& run, const std::string& method) {
 }  // namespace
 
 ExperimentResult run_experiment(const Setup& nominal, const ExperimentOptions& options) {
-  if (options.rigs < 1 || options.samples < 1 || options.tare_frames < 1) {
-    throw std::invalid_argument("rigs, samples and tare frames must be at least 1");
-  }
-  if (!(options.hold_s > 0.0) || !(options.move_speed_rad_s > 0.0) || !(options.min_move_s > 0.0)) {
-    throw std::invalid_argument("hold_s, move_speed_rad_s and min_move_s must be positive");
-  }
+  if (std::string why; !options.IsValid(&why)) throw std::invalid_argument(why);
   ExperimentResult result;
   result.chain_length_m = nominal.chain.length_m();
   result.frame_period_s = 1e-6 * frame_period_us(nominal);
@@ -492,16 +493,7 @@ std::function<Eigen::Vector2d(double)> make_motion(const SettingsOptions& o, std
 }  // namespace
 
 SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
-  // The slowest allowed setting (OSR 3, DIG_FILT 7) takes 200.6 ms a frame.
-  if (o.runs < 1 || !(o.warmup_s >= 0.25) || !(o.duration_s > o.warmup_s) || !(o.eval_period_s > 0.0) ||
-      !(o.speed_rad_s >= 0.0) || !std::isfinite(o.speed_rad_s) || !std::isfinite(o.duration_s)) {
-    throw std::invalid_argument(
-        "settings: runs >= 1, warmup_s >= 0.25 (the slowest setting's first frame), duration_s > warmup_s, "
-        "eval_period_s > 0, speed_rad_s >= 0");
-  }
-  if (o.motion != Motion::kHold && !(o.speed_rad_s > 0.0)) {
-    throw std::invalid_argument("settings: a sweep or hand motion needs speed_rad_s > 0");
-  }
+  if (std::string why; !o.IsValid(&why)) throw std::invalid_argument(why);
   const CcFieldModel model(rig_model(setup));
   Eigen::VectorXd offset(setup.num_channels());
   for (int j = 0; j < setup.num_sensors(); ++j) offset.segment<3>(3 * j) = setup.sensors[j].offset_T;

@@ -19,10 +19,10 @@
 #include <sstream>
 
 #include "ballchain/atomic_file.hpp"
-#include "ballchain/chain_kinematics.hpp"
-#include "ballchain/dipole.hpp"
 #include "ballchain/channel_noise.hpp"
+#include "ballchain/dipole.hpp"
 #include "ballchain/field_model.hpp"
+#include "ballchain/models/constant_curvature.hpp"
 #include "ballchain/so3.hpp"
 
 namespace ballchain {
@@ -73,12 +73,14 @@ struct FrameGeometry {
 };
 
 FrameGeometry frame_geometry(const Setup& setup, const Eigen::Vector2d& gamma) {
+  // The shape model's own walk (the estimator's), relative to its base.
+  const ConstantCurvature model(rig_model(setup));
+  const Eigen::Vector3d p0 = setup.world_T_base.translation();
   FrameGeometry g;
-  walk_chain<double>(gamma, setup.chain.num_balls, setup.chain.ball_diameter_m, setup.world_T_base.linear(),
-                     Eigen::Vector3d::Zero(), false, [&g](int, const ChainPoint<double>& point) {
-                       g.c_m.push_back(point.p);
-                       g.v.push_back(point.t);
-                     });
+  model.walk(gamma, false, [&](int, const BallPoint<double, ConstantCurvature::kDim>& ball) {
+    g.c_m.push_back(ball.p - p0);
+    g.v.push_back(ball.t);
+  });
   return g;
 }
 
@@ -379,8 +381,8 @@ void apply_tare(Setup& setup, const TareResult& tare) {
 
 std::vector<RegionGain> compute_region_gains(const Setup& setup, const std::vector<LabelledFrame>& frames,
                                              const RegionGainOptions& options) {
+  if (std::string why; !options.IsValid(&why)) throw CalibrationError(why);
   check_frames(setup, frames, "region gains");
-  if (!(options.floor_T > 0.0)) throw CalibrationError("region gains: floor_T must be positive");
   const CcFieldModel model(rig_model(setup));
   const int n = setup.num_channels();
   Eigen::VectorXd offset(n);
@@ -424,16 +426,8 @@ double checked_reference_noise_T(const Setup& start, const IdentifyOptions& opti
   if (!(options.moment || options.offsets || options.base_position || options.base_orientation)) {
     throw CalibrationError("calibrate: nothing to fit (select moment, offsets, base_position or base_orientation)");
   }
-  if (!(options.noise_T >= 0.0) || !std::isfinite(options.noise_T)) {
-    throw CalibrationError("calibrate: noise_T must be positive and finite (0: from the setup)");
-  }
-  const double noise_T =
-      options.noise_T > 0.0 ? options.noise_T : std::sqrt(channel_sigma_T(start).array().square().mean());
-  for (double sigma : {options.per_ball_prior_sigma, options.sensor_position_prior_m, options.sensor_rotation_prior_rad,
-                       options.base_position_prior_m, options.base_rotation_prior_rad}) {
-    if (!(sigma > 0.0)) throw CalibrationError("calibrate: prior sigmas must be positive (infinity: no prior)");
-  }
-  return noise_T;
+  if (std::string why; !options.IsValid(&why)) throw CalibrationError(why);
+  return options.noise_T > 0.0 ? options.noise_T : std::sqrt(channel_sigma_T(start).array().square().mean());
 }
 
 // Model identification as two Ceres stages over one problem (the maths:

@@ -987,10 +987,17 @@ struct Server::Impl {
   }
 };
 
-Server::Server(const Setup& setup, ServerOptions options, ::lcm::LCM& lcm)
-    : impl_(new Impl(setup, std::move(options), lcm)) {}
+namespace {
+const ServerOptions& checked(const ServerOptions& options) {
+  if (std::string why; !options.IsValid(&why)) throw std::invalid_argument(why);
+  return options;
+}
+}  // namespace
 
-Server::~Server() { delete impl_; }
+Server::Server(const Setup& setup, ServerOptions options, ::lcm::LCM& lcm)
+    : impl_(std::make_unique<Impl>(setup, checked(options), lcm)) {}
+
+Server::~Server() = default;  // here, where Impl is complete
 
 int Server::run(const std::atomic<bool>& stop) {
   Impl& s = *impl_;

@@ -31,6 +31,7 @@
 
 #include "ballchain/channel_noise.hpp"
 #include "ballchain/field_model.hpp"
+#include "ballchain/option_rules.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/simulated_rig.hpp"
 
@@ -80,6 +81,9 @@ struct SensitivityOptions {
   NoiseReference reference = NoiseReference::kFieldNorm;
   /// Called after each configuration (done, total); may be empty.
   std::function<void(int, int)> progress;
+
+  /// sensitivity_options_error(*this) is empty; otherwise false and *error is it.
+  bool IsValid(std::string* error = nullptr) const;
 };
 
 struct SensitivityRow {
@@ -150,6 +154,19 @@ struct ExperimentOptions {
   /// Also keep per-shape results (estimated vs true balls) of the first rig.
   bool keep_shapes = true;
   std::function<void(const std::string&)> progress;
+
+  /// True when every option is in range; otherwise false and *error says
+  /// "experiment.KEY: must be ..., got VALUE" (OptionRules).
+  bool IsValid(std::string* error = nullptr) const {
+    OptionRules r("experiment");
+    r.at_least("rigs", rigs, 1);
+    r.at_least("samples", samples, 1);
+    r.at_least("tare_frames", tare_frames, 1);
+    r.positive("hold_s", hold_s);
+    r.positive("move_speed_rad_s", move_speed_rad_s);
+    r.positive("min_move_s", min_move_s);
+    return r.ok(error);
+  }
 };
 
 struct PlaneResult {
@@ -228,6 +245,22 @@ struct SettingsOptions {
   /// The estimate in use is sampled every eval_period_s (see SettingPrediction).
   double eval_period_s = 1e-3;
   std::uint64_t seed = 1;
+
+  /// True when every option is in range; otherwise false and *error says
+  /// "settings.KEY: must be ..., got VALUE" (OptionRules).
+  bool IsValid(std::string* error = nullptr) const {
+    OptionRules r("settings");
+    r.at_least("runs", runs, 1);
+    // The slowest allowed setting (OSR 3, DIG_FILT 7) takes 200.6 ms a frame.
+    r.require(warmup_s >= 0.25, "warmup_s", "at least 0.25 (the slowest setting's first frame)", warmup_s);
+    r.require(duration_s > warmup_s && std::isfinite(duration_s), "duration_s", "finite and above warmup_s",
+              duration_s);
+    r.positive("eval_period_s", eval_period_s);
+    r.require(speed_rad_s >= 0.0 && std::isfinite(speed_rad_s), "speed_rad_s", "at least 0 and finite", speed_rad_s);
+    r.require(motion == Motion::kHold || speed_rad_s > 0.0, "speed_rad_s", "positive for a sweep or hand motion",
+              speed_rad_s);
+    return r.ok(error);
+  }
 };
 
 /// One (OSR, DIG_FILT) at the setup's GAIN_SEL and RES: what a simulated

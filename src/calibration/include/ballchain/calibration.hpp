@@ -35,6 +35,7 @@
 // Offline code (allocates). Eigen and Ceres only.
 
 #include <Eigen/Core>
+#include <cmath>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -42,6 +43,7 @@
 
 #include "ballchain/constants.hpp"
 #include "ballchain/labelled_frame.hpp"
+#include "ballchain/option_rules.hpp"
 #include "ballchain/setup.hpp"
 
 namespace ballchain {
@@ -84,6 +86,14 @@ void apply_tare(Setup& setup, const TareResult& tare);
 struct RegionGainOptions {
   /// e_M below this is raised to it (1/K bounded), tesla.
   double floor_T = 0.1e-6;
+
+  /// True when every option is in range; otherwise false and *error says
+  /// "region_gains.KEY: must be ..., got VALUE" (OptionRules).
+  bool IsValid(std::string* error = nullptr) const {
+    OptionRules r("region_gains");
+    r.require(floor_T > 0.0 && std::isfinite(floor_T), "floor_T", "positive and finite", floor_T);
+    return r.ok(error);
+  }
 };
 
 /// One RegionGain per distinct labelled shape (frames whose gamma agree to
@@ -127,6 +137,25 @@ struct IdentifyOptions {
   /// Refuse when the smallest singular value of the column-normalised
   /// Jacobian is below this times the largest.
   double min_reciprocal_condition = 1e-7;
+
+  /// True when every option is in range; otherwise false and *error says
+  /// "calibrate.KEY: must be ..., got VALUE" (OptionRules).
+  bool IsValid(std::string* error = nullptr) const {
+    OptionRules r("calibrate");
+    const char* prior = "positive (infinity: no prior)";
+    r.require(per_ball_prior_sigma > 0.0, "per_ball_prior_sigma", prior, per_ball_prior_sigma);
+    r.require(sensor_position_prior_m > 0.0, "sensor_position_prior_m", prior, sensor_position_prior_m);
+    r.require(sensor_rotation_prior_rad > 0.0, "sensor_rotation_prior_rad", prior, sensor_rotation_prior_rad);
+    r.require(base_position_prior_m > 0.0, "base_position_prior_m", prior, base_position_prior_m);
+    r.require(base_rotation_prior_rad > 0.0, "base_rotation_prior_rad", prior, base_rotation_prior_rad);
+    r.require(noise_T >= 0.0 && std::isfinite(noise_T), "noise_T", "at least 0 and finite (0: from the setup)",
+              noise_T);
+    r.require(huber_T >= 0.0 && std::isfinite(huber_T), "huber_T", "at least 0 and finite (0: least squares)", huber_T);
+    r.at_least("max_iterations", max_iterations, 1);
+    r.require(min_reciprocal_condition >= 0.0 && min_reciprocal_condition < 1.0, "min_reciprocal_condition",
+              "in [0, 1)", min_reciprocal_condition);
+    return r.ok(error);
+  }
 };
 
 struct IdentifiedParameter {

@@ -7,8 +7,9 @@
 // Without a region-gain table K = 1 / kDefaultGainScale_T per channel, so
 // residuals are in microtesla and the tolerances below are in those units.
 
-#include <sstream>
 #include <string>
+
+#include "ballchain/option_rules.hpp"
 
 namespace ballchain {
 
@@ -53,32 +54,23 @@ struct EstimatorOptions {
   /// "estimator.KEY: must be ..., got VALUE" (Ceres' Solver::Options::IsValid
   /// style). The one rule, for the setup loader and the estimator.
   bool IsValid(std::string* error = nullptr) const {
-    std::string why;
-    auto at_least = [&why](const char* key, double value, double minimum) {
-      if (!why.empty() || value >= minimum) return;
-      std::ostringstream s;
-      s << "estimator." << key << ": must be at least " << minimum << ", got " << value;
-      why = s.str();
-    };
-    at_least("max_iterations", max_iterations, 1);
-    at_least("grid_rings", grid_rings, 1);
-    at_least("grid_outer_points", grid_outer_points, 3);
-    at_least("cold_start_candidates", cold_start_candidates, 1);
-    if (why.empty() && cold_start_candidates > kMaxColdStartCandidates) {
-      why = "estimator.cold_start_candidates: must be at most " + std::to_string(kMaxColdStartCandidates) + ", got " +
-            std::to_string(cold_start_candidates);
-    }
-    at_least("reweighting_passes", reweighting_passes, 0);
-    at_least("gradient_tolerance", gradient_tolerance, 0.0);
-    at_least("parameter_tolerance", parameter_tolerance, 0.0);
-    at_least("function_tolerance", function_tolerance, 0.0);
-    at_least("lost_track_cost_ratio", lost_track_cost_ratio, 1.0);
-    at_least("track_noise_floor_T", track_noise_floor_T, 0.0);
-    at_least("noise_T", noise_T, 0.0);
-    at_least("ambiguity_cost_ratio", ambiguity_cost_ratio, 0.0);
-    at_least("ambiguity_tip_distance_m", ambiguity_tip_distance_m, 0.0);
-    if (error != nullptr) *error = why;
-    return why.empty();
+    OptionRules r("estimator");
+    r.at_least("max_iterations", max_iterations, 1);
+    r.at_least("grid_rings", grid_rings, 1);
+    r.at_least("grid_outer_points", grid_outer_points, 3);
+    r.at_least("cold_start_candidates", cold_start_candidates, 1);
+    r.require(cold_start_candidates <= kMaxColdStartCandidates, "cold_start_candidates",
+              "at most " + std::to_string(kMaxColdStartCandidates), cold_start_candidates);
+    r.at_least("reweighting_passes", reweighting_passes, 0);
+    r.at_least("gradient_tolerance", gradient_tolerance, 0.0);
+    r.at_least("parameter_tolerance", parameter_tolerance, 0.0);
+    r.at_least("function_tolerance", function_tolerance, 0.0);
+    r.at_least("lost_track_cost_ratio", lost_track_cost_ratio, 1.0);
+    r.at_least("track_noise_floor_T", track_noise_floor_T, 0.0);
+    r.at_least("noise_T", noise_T, 0.0);
+    r.at_least("ambiguity_cost_ratio", ambiguity_cost_ratio, 0.0);
+    r.at_least("ambiguity_tip_distance_m", ambiguity_tip_distance_m, 0.0);
+    return r.ok(error);
   }
 };
 

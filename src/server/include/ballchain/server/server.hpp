@@ -37,8 +37,11 @@
 
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <string>
 
+#include "ballchain/lcm/convert.hpp"
+#include "ballchain/option_rules.hpp"
 #include "ballchain/server/log.hpp"
 #include "ballchain/setup.hpp"
 
@@ -90,6 +93,23 @@ struct ServerOptions {
   std::int64_t max_backlog_us = 5000;
   /// Where the engine's lines go (empty: stderr_sink()).
   LogSink log = stderr_sink();
+
+  /// True when every option is in range; otherwise false and *error says
+  /// "server.KEY: must be ..., got VALUE" (OptionRules). Server's
+  /// constructor throws std::invalid_argument with it.
+  bool IsValid(std::string* error = nullptr) const {
+    OptionRules r("server");
+    r.positive("baud", baud);
+    r.require(lcm::Channels::prefix_fits(channel_prefix), "channel_prefix",
+              "at most " + std::to_string(lcm::Channels::kMaxPrefixLength) + " characters", channel_prefix);
+    r.require(status_period_s > 0.0 && std::isfinite(status_period_s), "status_period_s", "positive and finite",
+              status_period_s);
+    r.at_least("reconnect_interval_ms", reconnect_interval_ms, 1);
+    r.require(replay_speed >= 0.0 && std::isfinite(replay_speed), "replay_speed",
+              "at least 0 and finite (0: as fast as possible)", replay_speed);
+    r.require(max_backlog_us >= 0, "max_backlog_us", "at least 0", max_backlog_us);
+    return r.ok(error);
+  }
 };
 
 /// Totals of a run (also the summary line at exit).
@@ -144,7 +164,7 @@ class Server {
 
  private:
   struct Impl;
-  Impl* impl_;
+  std::unique_ptr<Impl> impl_;
 };
 
 }  // namespace ballchain::server
