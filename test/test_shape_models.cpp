@@ -56,6 +56,8 @@ class CcWithInsertion {
   }
   Params plus(const Params& x, const Params& d) const { return x + d; }
   Params minus(const Params& y, const Params& x) const { return y - x; }
+  // The insertion drifts slowly; the bend moves as the IMM says.
+  ParamMotion motion(int i) const { return i == 2 ? ParamMotion::kSlowWalk : ParamMotion::kShape; }
   double bound_excess(const Params& x, Params* normal) const {
     Eigen::Vector2d n2;
     const double e = cc_.bound_excess(x.head<2>(), normal != nullptr ? &n2 : nullptr);
@@ -264,6 +266,16 @@ TYPED_TEST(ShapeModelConformance, TheFilterConvergesOnAHeldShape) {
   const ShapeParams std = f.shape.params_std();
   for (int i = 0; i < M::kDim; ++i) {
     EXPECT_LT(std::abs(f.shape.params[i] - x[i]), 5.0 * std[i] + 1e-9) << M::info().param_names[i];
+  }
+  if constexpr (detail::has_param_motion<M>::value) {
+    // A slow-walk block: its rate held at zero (exactly: the field does not
+    // see a rate, and the prediction resets it), its variance the held one.
+    for (int i = 0; i < M::kDim; ++i) {
+      if (this->model.motion(i) != ParamMotion::kSlowWalk) continue;
+      EXPECT_EQ(f.params_rate[i], 0.0);
+      EXPECT_NEAR(f.state_cov(M::kDim + i, M::kDim + i), std::pow(FilterOptions().hold_rate_sigma_rad_s, 2), 1e-15);
+      EXPECT_EQ(f.state_cov(i, M::kDim + i), 0.0);
+    }
   }
 }
 

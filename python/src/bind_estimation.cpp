@@ -157,6 +157,7 @@ void bind_filter_options(nb::module_& m) {
       .def_rw("accel_psd", &FilterOptions::accel_psd)
       .def_rw("hold_psd", &FilterOptions::hold_psd)
       .def_rw("hold_rate_sigma_rad_s", &FilterOptions::hold_rate_sigma_rad_s)
+      .def_rw("slow_walk_psd", &FilterOptions::slow_walk_psd)
       .def_rw("slow_accel_psd", &FilterOptions::slow_accel_psd)
       .def_rw("fast_accel_psd", &FilterOptions::fast_accel_psd)
       .def_rw("mean_hold_s", &FilterOptions::mean_hold_s)

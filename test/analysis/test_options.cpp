@@ -84,32 +84,30 @@ TEST(OptionRules, EachStructNamesItsFirstBadOption) {
   EXPECT_EQ(why(n), "samples: must be >= 1, got 0");  // the CLI's and Python's rule, unprefixed
 }
 
+// call() throws Error with exactly `message`.
+template <typename Error, typename Call>
+void expect_refused(Call call, const char* message) {
+  try {
+    call();
+    ADD_FAILURE() << "no error; expected " << message;
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), message);
+  }
+}
+
 TEST(OptionRules, TheFunctionsRefuseBadOptionsWithThatLine) {
   const ballchain::Setup setup = load_setup(calib_file("paper_config_I.yaml"));
   ExperimentOptions x;
   x.rigs = 0;
-  try {
-    run_experiment(setup, x);
-    ADD_FAILURE() << "no error";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_STREQ(e.what(), "experiment.rigs: must be at least 1, got 0");
-  }
+  expect_refused<std::invalid_argument>([&] { run_experiment(setup, x); }, "experiment.rigs: must be at least 1, got 0");
   SettingsOptions s;
   s.eval_period_s = 0.0;
-  try {
-    predict_settings(setup, s);
-    ADD_FAILURE() << "no error";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_STREQ(e.what(), "settings.eval_period_s: must be positive, got 0");
-  }
+  expect_refused<std::invalid_argument>([&] { predict_settings(setup, s); },
+                                        "settings.eval_period_s: must be positive, got 0");
   RegionGainOptions g;
   g.floor_T = -1.0;
-  try {
-    compute_region_gains(setup, {}, g);
-    ADD_FAILURE() << "no error";
-  } catch (const CalibrationError& e) {
-    EXPECT_STREQ(e.what(), "region_gains.floor_T: must be positive and finite, got -1");
-  }
+  expect_refused<CalibrationError>([&] { compute_region_gains(setup, {}, g); },
+                                   "region_gains.floor_T: must be positive and finite, got -1");
 }
 
 }  // namespace

@@ -48,6 +48,9 @@ struct FilterOptions {
   /// its rate zero within hold_rate_sigma_rad_s.
   double hold_psd = 1e-6;
   double hold_rate_sigma_rad_s = 0.01;
+  /// A model's slow blocks (ParamMotion::kSlowWalk: a base, an insertion):
+  /// a random walk of this spectral density in every mode, units^2/s.
+  double slow_walk_psd = 1e-6;
   /// Slow and fast models: constant velocity, white acceleration, rad^2/s^3.
   double slow_accel_psd = 0.3;
   double fast_accel_psd = 300.0;
@@ -108,6 +111,7 @@ struct FilterOptions {
       positive("accel_psd", accel_psd);
     }
     positive("initial_rate_sigma_rad_s", initial_rate_sigma_rad_s);
+    positive("slow_walk_psd", slow_walk_psd);
     require(max_iterations >= 1, "max_iterations", "at least 1", max_iterations);
     positive("step_tolerance_rad", step_tolerance_rad);
     require(gate_tail_probability > 0.0 && gate_tail_probability < 1.0, "gate_tail_probability", "in (0, 1)",

@@ -302,7 +302,36 @@ void ShapeFilter<M, N>::linearise(const Params& x, ParamsCov& A, Params& b, doub
 template <typename M, int N>
 void ShapeFilter<M, N>::predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
                                   StateCov& F) const {
-  if (m.hold) {
+  if constexpr (detail::has_param_motion<M>::value) {
+    // Per parameter: kShape follows the mode (as below); kSlowWalk (a base,
+    // an insertion) is a random walk of slow_walk_psd in every mode, its
+    // rate held at zero.
+    const double rate_var = options_.hold_rate_sigma_rad_s * options_.hold_rate_sigma_rad_s;
+    StateCov Q;
+    if (m.hold) {
+      F.setZero();
+      F.template topLeftCorner<kDim, kDim>().setIdentity();
+      Q.setZero();
+      Q.template topLeftCorner<kDim, kDim>() = ParamsCov::Identity() * (m.psd * dt);
+      Q.template bottomRightCorner<kDim, kDim>() = ParamsCov::Identity() * rate_var;
+    } else {
+      F = detail::transition<kDim>(dt);
+      Q = detail::white_acceleration_noise<kDim>(m.psd, dt);
+    }
+    for (int i = 0; i < kDim; ++i) {
+      if (shape_model().motion(i) != ParamMotion::kSlowWalk) continue;
+      F(i, kDim + i) = 0.0;
+      F(kDim + i, kDim + i) = 0.0;
+      Q.row(i).setZero();
+      Q.col(i).setZero();
+      Q.row(kDim + i).setZero();
+      Q.col(kDim + i).setZero();
+      Q(i, i) = options_.slow_walk_psd * dt;
+      Q(kDim + i, kDim + i) = rate_var;
+    }
+    x = F * x0;
+    P = F * P0 * F.transpose() + Q;
+  } else if (m.hold) {
     // x_k = x_{k-1} + w (random walk), x_rate_k ~ N(0, s^2).
     F.setZero();
     F.template topLeftCorner<kDim, kDim>().setIdentity();

@@ -51,6 +51,12 @@
 //     outside point, naming the bound). CC: the circle |gamma| = pi in phi.
 //     With kBoundaryDim 0 the estimator projects the point onto the bound.
 //
+//   ParamMotion motion(int i) const;     (optional)
+//     How the filter moves parameter i between frames: kShape (absent: all)
+//     by the IMM's hold / slow / fast models; kSlowWalk, for a block that
+//     drifts (a base, an insertion), a random walk of
+//     FilterOptions::slow_walk_psd in every mode, its rate held at zero.
+//
 //   std::vector<Params> seeds(const EstimatorOptions& options) const;
 //   double seed_separation(const EstimatorOptions& options) const;
 //     Start-up only: the cold start scores every seed and refines the best
@@ -80,6 +86,9 @@ struct ShapeModelInfo {
   const char* const* param_names;  ///< dim names, [A-Za-z0-9_] (CSV columns, LCM, Python)
   const char* const* param_units;  ///< dim units ("rad", "m", ...)
 };
+
+/// How the filter moves one parameter between frames (M::motion(i), optional).
+enum class ParamMotion { kShape, kSlowWalk };
 
 /// One ball of a walk along the chain, world coordinates.
 template <typename T, int kDim>
@@ -154,6 +163,12 @@ struct has_bounds<M, std::void_t<decltype(std::declval<const M&>().bound_excess(
                                                                                 std::declval<typename M::Params*>())),
                                  decltype(std::declval<const M&>().project(std::declval<typename M::Params&>()))>>
     : std::true_type {};
+
+template <typename M, typename = void>
+struct has_param_motion : std::false_type {};
+template <typename M>
+struct has_param_motion<M, std::void_t<decltype(std::declval<const M&>().motion(0))>>
+    : std::is_same<decltype(std::declval<const M&>().motion(0)), ParamMotion> {};
 
 template <typename M, typename = void>
 struct has_seeds : std::false_type {};
