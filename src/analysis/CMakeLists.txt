@@ -1,4 +1,6 @@
 # SPDX-License-Identifier: BSD-3-Clause
 # ballchain::analysis: the paper's analyses (observability, sensitivity, the
-# experiment) and the settings predictor, on simulated rigs.
-ballchain_library(analysis SOURCES analysis.cpp PUBLIC ballchain::calibration ballchain::simulation)
+# experiment) and the settings predictor, on simulated rigs: one source per
+# analysis; path.hpp holds the trajectories the experiment and the settings
+# predictor share.
+ballchain_library(analysis SOURCES observability.cpp sensitivity.cpp experiment.cpp settings.cpp PUBLIC ballchain::calibration ballchain::simulation)
