@@ -69,9 +69,10 @@ void fill_params(shape_t& msg, const ShapeEstimate& e) {
   msg.model = e.model != nullptr ? e.model->id : "";
   msg.num_params = static_cast<std::int8_t>(e.params.size());
   msg.params.assign(e.params.data(), e.params.data() + e.params.size());
-  msg.params_std.assign(msg.num_params, -1.0);
-  const bool known = e.covariance_known && e.params_cov.rows() == e.params.size();
-  for (int i = 0; known && i < msg.num_params; ++i) msg.params_std[i] = std::sqrt(std::max(0.0, e.params_cov(i, i)));
+  // Unknown (infinite) goes out as -1, as the tip covariance does.
+  const ShapeParams params_std = e.params_std();
+  msg.params_std.resize(msg.num_params);
+  for (int i = 0; i < msg.num_params; ++i) msg.params_std[i] = std::isfinite(params_std[i]) ? params_std[i] : -1.0;
   msg.gamma[0] = msg.gamma[1] = msg.phi_rad = msg.psi_rad = 0.0;
   if (is_constant_curvature(e.model)) {
     const Eigen::Vector2d gamma = e.params;

@@ -463,11 +463,8 @@ Setup read_setup(const Reader& in, const YAML::Node& root, const std::string& so
   if (root["shape_model"]) {
     in.expect_map(root["shape_model"], "shape_model", {"type"});
     setup.shape_model.type = in.text(in.required(root["shape_model"], "shape_model", "type"), "shape_model.type");
-    const std::vector<std::string> known = shipped_shape_models();
-    if (std::find(known.begin(), known.end(), setup.shape_model.type) == known.end()) {
-      std::string list;
-      for (const std::string& id : known) list += (list.empty() ? "" : ", ") + id;
-      in.fail("shape_model.type", "unknown model '" + setup.shape_model.type + "' (known: " + list + ")");
+    if (const std::string why = unknown_shape_model(setup.shape_model.type); !why.empty()) {
+      in.fail("shape_model.type", why);
     }
   }
 

@@ -51,12 +51,26 @@ template <template <typename, int> class Template>
 using Shipped = std::variant<WithSample<Template<ConstantCurvature, 12>>,
                              WithSample<Template<ConstantCurvature, Eigen::Dynamic>>>;
 
+}  // namespace detail
+
+/// Empty when the library ships a model of this id; otherwise what is wrong,
+/// "unknown model 'ID' (known: ...)" (the setup loader and the builders below).
+inline std::string unknown_shape_model(const std::string& type) {
+  std::string known;
+  for (const std::string& id : shipped_shape_models()) {
+    if (id == type) return {};
+    known += (known.empty() ? "" : ", ") + id;
+  }
+  return "unknown model '" + type + "' (known: " + known + ")";
+}
+
+namespace detail {
+
 /// Throws std::invalid_argument unless the library ships the rig's model.
 inline void check_shipped_model(const RigModel& rig) {
-  if (rig.shape_model.type == ConstantCurvature::info().id) return;
-  std::string known;
-  for (const std::string& id : shipped_shape_models()) known += (known.empty() ? "" : ", ") + id;
-  throw std::invalid_argument("shape_model.type: unknown model '" + rig.shape_model.type + "' (known: " + known + ")");
+  if (const std::string why = unknown_shape_model(rig.shape_model.type); !why.empty()) {
+    throw std::invalid_argument("shape_model.type: " + why);
+  }
 }
 
 template <template <typename, int> class Template, typename... Args>
