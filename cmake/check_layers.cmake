@@ -15,14 +15,15 @@ set(allowed_wire        wire)
 set(allowed_io          wire io)
 set(allowed_lcm         model setup wire io lcm)
 set(allowed_server      model setup wire io lcm server)
-# Above the libraries: the programs, the Python module (the core layers
-# only: it binds ballchain::core, never the host layers) and the simulated
-# boards of sim/ (the model, the setup, the wire; not the host's io, lcm or
-# server).
-set(allowed_apps        model setup simulation calibration analysis wire io lcm server)
+# The simulated hardware of sim/ (MLX90393s, the firmware in simavr): the
+# model, the setup, the simulation, the wire; not the host's io, lcm or
+# server, nor the programs' support. Above the libraries: the programs
+# (apps/, ballchain_simavr_board included) and the Python module (the core
+# layers only: it binds ballchain::core, never the host layers).
+set(allowed_sim         model setup simulation wire sim)
+set(allowed_apps        model setup simulation calibration analysis wire io lcm server sim apps)
 set(allowed_python      model setup simulation calibration analysis)
-set(allowed_sim         model setup simulation wire)
-set(layers model setup simulation calibration analysis wire io lcm server apps python sim)
+set(layers model setup simulation calibration analysis wire io lcm server sim apps python)
 
 # Where each layer's code lives.
 set(dir_wire ${SOURCE_DIR}/firmware/ballchain_board/src/wire)
@@ -44,6 +45,18 @@ foreach(layer ${layers})
     endforeach()
   endif()
 endforeach()
+# sim/ and apps/common have no include/ folder: their headers are included
+# by bare name ("simavr_board.hpp", "app_support.hpp").
+foreach(layer sim apps)
+  set(bare_dir ${dir_${layer}})
+  if(layer STREQUAL "apps")
+    set(bare_dir ${dir_apps}/common)
+  endif()
+  file(GLOB bare_headers RELATIVE ${bare_dir} ${bare_dir}/*.hpp)
+  foreach(h ${bare_headers})
+    set(owner_${h} ${layer})
+  endforeach()
+endforeach()
 set(owner_ballchain/wire.h wire)  # the build tree's forwarding header
 set(owner_ballchain/version.hpp model)  # generated (cmake/version.hpp.in) into the model's include path
 
@@ -56,10 +69,16 @@ foreach(layer ${layers})
   file(GLOB_RECURSE files ${dir_${layer}}/*.hpp ${dir_${layer}}/*.h ${dir_${layer}}/*.cpp ${dir_${layer}}/*.c)
   foreach(f ${files})
     math(EXPR checked "${checked} + 1")
-    file(STRINGS ${f} lines REGEX "^[ \t]*#[ \t]*include[ \t]*[\"<]ballchain/")
+    file(STRINGS ${f} lines REGEX "^[ \t]*#[ \t]*include[ \t]*[\"<]")
     foreach(line ${lines})
       string(REGEX REPLACE "^[ \t]*#[ \t]*include[ \t]*[\"<]([^\">]+)[\">].*" "\\1" header "${line}")
-      if(NOT DEFINED owner_${header})
+      if(NOT header MATCHES "^ballchain/")
+        # a bare name is checked when it is one of sim/'s or apps/common's
+        # headers; any other is the file's own folder's or a library's
+        if(NOT DEFINED owner_${header})
+          continue()
+        endif()
+      elseif(NOT DEFINED owner_${header})
         # generated LCM message headers (ballchain/*_t.hpp) belong to lcm
         if(header MATCHES "^ballchain/[a-z_]+_t\\.hpp$")
           set(owner_${header} lcm)

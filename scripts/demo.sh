@@ -140,7 +140,7 @@ fi
 
 what="a real board on $device"
 if [ -z "$device" ] && [ "$simavr" = 1 ]; then
-  "${child[@]}" "$bin/sim/ballchain_simavr_board" --setup "$setup" --trajectory sweep --noise-uT "$noise_uT" \
+  "${child[@]}" "$bin/apps/ballchain_simavr_board/ballchain_simavr_board" --setup "$setup" --trajectory sweep --noise-uT "$noise_uT" \
     >"$work/board.out" 2>"$work/board.err" &
   pids+=($!)
   device=$(wait_for_pty "$work/board.out")

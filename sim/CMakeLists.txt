@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: BSD-3-Clause
-# Simulated board: simulated MLX90393 (no dependencies), the simavr harness
-# running the real firmware ELF, and the user tool ballchain_simavr_board.
+# The simulated hardware: simulated MLX90393 (no dependencies) and the simavr
+# harness running the real firmware ELF. The program on top of them,
+# ballchain_simavr_board, is apps/ballchain_simavr_board.
 add_library(ballchain_sim_mlx STATIC mlx90393_model.cpp)
 add_library(ballchain::sim_mlx ALIAS ballchain_sim_mlx)
 target_include_directories(ballchain_sim_mlx PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -37,19 +38,3 @@ target_link_libraries(ballchain_simavr PUBLIC ballchain_sim_mlx ${BALLCHAIN_SIMA
 target_compile_options(ballchain_simavr PRIVATE ${BALLCHAIN_WARNINGS})
 add_dependencies(ballchain_simavr ballchain_firmware)
 set(BALLCHAIN_SIMAVR_AVAILABLE ON CACHE INTERNAL "simavr harness built")
-
-# Fields of the simulated sensors from ballchain's forward model.
-add_library(ballchain_sim_field STATIC field_source.cpp)
-target_include_directories(ballchain_sim_field PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(ballchain_sim_field PUBLIC ballchain::core)
-target_compile_options(ballchain_sim_field PRIVATE ${BALLCHAIN_WARNINGS})
-
-if(BALLCHAIN_BUILD_APPS AND TARGET ballchain_wire)
-  add_executable(ballchain_simavr_board ballchain_simavr_board.cpp)
-  target_link_libraries(ballchain_simavr_board PRIVATE ballchain_simavr ballchain_sim_field ballchain::wire
-                        ballchain::app_support
-                        CLI11::CLI11 ${BALLCHAIN_UTIL_LIBRARY})
-  target_compile_options(ballchain_simavr_board PRIVATE ${BALLCHAIN_WARNINGS})
-  target_compile_definitions(ballchain_simavr_board PRIVATE
-    BALLCHAIN_FIRMWARE_ELF_DEFAULT="${BALLCHAIN_FIRMWARE_ELF}")
-endif()

@@ -77,7 +77,7 @@ Calibration calibrate(const Setup& setup, const std::vector<LabelledFrame>& fram
   const IdentifyOptions id = identify_options(o, fit);
   const bool identify =
       id.moment || id.offsets || id.base_position || id.base_orientation || id.sensor_position || id.sensor_orientation;
-  Calibration c{setup, {}, {}};
+  Calibration c{setup, {}, {}, std::nullopt};
   c.summary["frames"] = frames.size();
   c.summary["shapes"] = count_distinct_shapes(frames);
   try {

@@ -5,8 +5,8 @@ if(NOT TARGET ballchain_lcm OR NOT BALLCHAIN_BUILD_APPS)
   return()
 endif()
 add_executable(ballchain_sim main.cpp)
-target_link_libraries(ballchain_sim PRIVATE ballchain::lcm ballchain::wire ballchain::app_support CLI11::CLI11)
-# sim/field_source.hpp: the sweep, defined once for this and the simavr board (header only).
-target_include_directories(ballchain_sim PRIVATE ${PROJECT_SOURCE_DIR}/sim)
+# ballchain::simulation: the sweep (trajectory.hpp), defined once for this and the simavr board.
+target_link_libraries(ballchain_sim PRIVATE ballchain::lcm ballchain::simulation ballchain::wire ballchain::app_support
+                      CLI11::CLI11)
 target_compile_options(ballchain_sim PRIVATE ${BALLCHAIN_WARNINGS})
 install(TARGETS ballchain_sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

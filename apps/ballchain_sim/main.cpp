@@ -55,9 +55,9 @@
 #include "ballchain/lcm/convert.hpp"
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/setup.hpp"
+#include "ballchain/trajectory.hpp"
 #include "ballchain/wire.h"
 #include "app_support.hpp"
-#include "field_source.hpp"
 
 namespace {
 
@@ -485,7 +485,7 @@ Eigen::Vector2d Board::shape_at(double t_s) const {
   if (o_.trajectory == "static") {
     return ballchain::gamma_from_phi_psi(o_.phi_deg * ballchain::kRadPerDeg, o_.psi_deg * ballchain::kRadPerDeg);
   }
-  return ballchain::sim::sweep_gamma(t_s, o_.sweep_period_s);
+  return ballchain::sweep_gamma(t_s, o_.sweep_period_s);
 }
 
 // One DATA frame of the shape at t_s (with the test hooks' garbage and bad

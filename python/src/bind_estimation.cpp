@@ -226,7 +226,7 @@ nb::dict run_dict(const std::vector<FilterEstimate>& run) {
   const size_t n = run.size();
   std::vector<double> gamma(2 * n), rate(2 * n), phi(n), psi(n), chi(n), tip(3 * n), cov(9 * n);
   nb::list status;
-  std::vector<double> usable(n);
+  std::vector<double> initialised(n);
   for (size_t i = 0; i < n; ++i) {
     const ShapeEstimate& e = run[i].shape;
     const Eigen::Vector2d g = cc_gamma(e);
@@ -236,7 +236,7 @@ nb::dict run_dict(const std::vector<FilterEstimate>& run) {
       for (int c = 0; c < 3; ++c) cov[9 * i + 3 * r + c] = e.tip_cov_m2(r, c);
     }
     phi[i] = cc_phi(e), psi[i] = cc_psi(e), chi[i] = e.chi;
-    usable[i] = run[i].status != FilterStatus::kNotInitialised;
+    initialised[i] = run[i].status != FilterStatus::kNotInitialised;
     status.append(to_string(run[i].status));
   }
   nb::dict d;
@@ -247,7 +247,7 @@ nb::dict run_dict(const std::vector<FilterEstimate>& run) {
   d["chi"] = numpy_array(std::move(chi), {n});
   d["tip_m"] = numpy_array(std::move(tip), {n, 3});
   d["tip_cov_m2"] = numpy_array(std::move(cov), {n, 3, 3});
-  d["initialised"] = nb::module_::import_("numpy").attr("asarray")(numpy_array(std::move(usable), {n}), "dtype"_a = "bool");
+  d["initialised"] = nb::module_::import_("numpy").attr("asarray")(numpy_array(std::move(initialised), {n}), "dtype"_a = "bool");
   d["filter_status"] = status;
   return d;
 }

@@ -19,7 +19,7 @@
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
-#include "path.hpp"
+#include "ballchain/trajectory.hpp"
 
 namespace ballchain {
 
@@ -46,8 +46,6 @@ void EstimatorErrors::merge(const EstimatorErrors& other) {
 
 namespace {
 
-using detail::Path;
-
 // The experiment
 
 // Per method: plane -> errors at the hold frames; the moves; per fixture.
@@ -73,9 +71,9 @@ std::vector<int> visiting_order() {
   return order;
 }
 
-Path fixture_path(const std::vector<Eigen::Vector2d>& grid_deg, const ExperimentOptions& o) {
+ShapePath fixture_path(const std::vector<Eigen::Vector2d>& grid_deg, const ExperimentOptions& o) {
   const std::vector<int> order = visiting_order();
-  Path path(grid_deg[order[0]] * kRadPerDeg);
+  ShapePath path(grid_deg[order[0]] * kRadPerDeg);
   path.hold(o.hold_s, order[0]);
   for (std::size_t i = 1; i < order.size(); ++i) {
     const Eigen::Vector2d to = grid_deg[order[i]] * kRadPerDeg;
@@ -118,7 +116,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
 
   // The test stream.
   rig.start_run(rng);
-  const Path path = fixture_path(grid, options);
+  const ShapePath path = fixture_path(grid, options);
   const double period_s = 1e-6 * frame_period_us(nominal);
   std::uniform_real_distribution<double> jitter(-20e-6, 20e-6);
   std::vector<Eigen::VectorXd> frames;

@@ -19,11 +19,9 @@
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
-#include "path.hpp"
+#include "ballchain/trajectory.hpp"
 
 namespace ballchain {
-
-using detail::Path;
 
 
 const char* to_string(Motion motion) {
@@ -64,7 +62,7 @@ std::function<Eigen::Vector2d(double)> make_motion(const SettingsOptions& o, std
     case Motion::kHand:
       break;
   }
-  auto path = std::make_shared<Path>(Eigen::Vector2d(phi0, 0.4 + 1.8 * uniform(rng)));
+  auto path = std::make_shared<ShapePath>(Eigen::Vector2d(phi0, 0.4 + 1.8 * uniform(rng)));
   path->hold(0.2 + 0.6 * uniform(rng));
   while (path->duration() < o.duration_s) {
     const Eigen::Vector2d step(-0.8 + 1.6 * uniform(rng), -0.8 + 1.6 * uniform(rng));

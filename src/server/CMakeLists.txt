@@ -2,9 +2,10 @@
 # ballchain::server: the engine of the ballchain_server daemon, above
 # ballchain::lcm (message conversion). Split into units tested on their own
 # (test/server): the frame ring between the reader and the worker thread,
-# the sensor map, the latency statistics and the rate-limited log; server.cpp
-# wires them to the serial reader, the replay, the LCM input and the
-# estimator.
+# the sensor map, the latency statistics and the rate-limited log. Private
+# to the engine: the readers (serial_reader.cpp with the settings handshake,
+# lcm_reader.cpp, log_replay.cpp; reader.hpp), the worker (worker.cpp, with
+# frame_estimator.cpp); server.cpp wires them.
 #
 # Not ballchain_library(): its target would be ballchain_server, the name of
 # the daemon's executable; the library is ballchain_server_engine, exported
@@ -12,8 +13,9 @@
 if(NOT TARGET ballchain_lcm)
   return()
 endif()
-add_library(ballchain_server_engine STATIC server.cpp frame_ring.cpp sensor_map.cpp latency_stats.cpp log.cpp
-            recorded_frames.cpp)
+add_library(ballchain_server_engine STATIC server.cpp worker.cpp frame_estimator.cpp serial_reader.cpp
+            settings_sync.cpp lcm_reader.cpp log_replay.cpp wire_text.cpp frame_ring.cpp sensor_map.cpp
+            latency_stats.cpp log.cpp recorded_frames.cpp)
 add_library(ballchain::server ALIAS ballchain_server_engine)
 target_include_directories(ballchain_server_engine PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 find_package(Threads REQUIRED)

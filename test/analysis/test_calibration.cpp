@@ -162,6 +162,24 @@ TEST(RegionGains, AChannelNeverReadAtAShapeIsDroppedNotTrustedMost) {
   EXPECT_NEAR(gains[1].gain[4], 1.0 / 3e-6, 1.0);  // read at g2
 }
 
+// The region gains screen the readings as the estimator does (one channel
+// screen): a reading at the sensor's range is dropped there, not measured.
+TEST(RegionGains, ASaturatedReadingIsDroppedAsTheEstimatorDropsIt) {
+  const ballchain::Setup setup = config_I();
+  const CcFieldModel model(rig_model(setup));
+  const Eigen::Vector2d g1 = gamma_from_phi_psi(0, 60 * kDeg);
+  const Eigen::VectorXd d = Eigen::VectorXd::Constant(12, 3e-6);
+  std::vector<LabelledFrame> frames{{g1, model.field_T(g1) + d}, {g1, model.field_T(g1) - d}};
+  frames[1].field_T[5] = setup.sensors[1].range_T;  // s1 z at its limit: saturated
+  frames[0].field_T[8] = -2.0 * setup.sensors[2].range_T;
+  frames[1].field_T[8] = setup.sensors[2].range_T;  // s2 z never read within range
+  const auto gains = compute_region_gains(setup, frames);
+  ASSERT_EQ(gains.size(), 1u);
+  EXPECT_NEAR(gains[0].gain[5], 1.0 / 3e-6, 1.0);  // from the other frame alone
+  EXPECT_EQ(gains[0].gain[8], 0.0);                 // dropped at this shape
+  EXPECT_NEAR(gains[0].gain[0], 1.0 / 3e-6, 1.0);
+}
+
 // The main case: calibrate on the paper's grid, then held-out shapes.
 TEST(Identify, PerturbedRigParametersWithinTheirUncertaintyAndHeldOutAtTheNoiseFloor) {
   Rig r;

@@ -16,9 +16,9 @@ if(TARGET ballchain_sim_mlx)
   gtest_discover_tests(test_mlx90393_model DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "firmware")
 endif()
 
-if(BALLCHAIN_SIMAVR_AVAILABLE AND TARGET ballchain_sim_field AND TARGET ballchain_wire)
+if(BALLCHAIN_SIMAVR_AVAILABLE AND TARGET ballchain_wire)
   add_executable(test_simavr_board test_simavr_board.cpp)
-  target_link_libraries(test_simavr_board PRIVATE ballchain_simavr ballchain_sim_field ballchain::wire
+  target_link_libraries(test_simavr_board PRIVATE ballchain_simavr ballchain::simulation ballchain::wire
                         GTest::gtest_main)
   target_compile_options(test_simavr_board PRIVATE ${BALLCHAIN_WARNINGS})
   target_compile_definitions(test_simavr_board PRIVATE
@@ -32,7 +32,7 @@ if(BALLCHAIN_SIMAVR_AVAILABLE AND TARGET ballchain_sim_field AND TARGET ballchai
   # The documented frame-rate measurement (firmware/README.md "Measured
   # rate"); not a test.
   add_executable(measure_firmware_rate measure_firmware_rate.cpp)
-  target_link_libraries(measure_firmware_rate PRIVATE ballchain_simavr ballchain_sim_field ballchain::wire)
+  target_link_libraries(measure_firmware_rate PRIVATE ballchain_simavr ballchain::simulation ballchain::wire)
   target_compile_options(measure_firmware_rate PRIVATE ${BALLCHAIN_WARNINGS})
   target_compile_definitions(measure_firmware_rate PRIVATE
     BALLCHAIN_FIRMWARE_ELF="${BALLCHAIN_FIRMWARE_ELF}"
@@ -51,8 +51,8 @@ endif()
 
 if(TARGET ballchain_simavr_board AND TARGET ballchain_wire)
   add_executable(test_simavr_tool test_simavr_tool.cpp)
-  # ballchain_sim_field: sweep_gamma and the core's estimator, for the sweep test.
-  target_link_libraries(test_simavr_tool PRIVATE ballchain_sim_field ballchain::wire GTest::gtest_main)
+  # sweep_gamma and the core's estimator, for the sweep test.
+  target_link_libraries(test_simavr_tool PRIVATE ballchain::core ballchain::wire GTest::gtest_main)
   target_compile_options(test_simavr_tool PRIVATE ${BALLCHAIN_WARNINGS})
   target_compile_definitions(test_simavr_tool PRIVATE
     BALLCHAIN_SIMAVR_TOOL="$<TARGET_FILE:ballchain_simavr_board>"

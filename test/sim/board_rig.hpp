@@ -21,7 +21,7 @@
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/wire.h"
-#include "field_source.hpp"
+#include "ballchain/chain_field_source.hpp"
 #include "simavr_board.hpp"
 
 namespace ballchain::sim::test {
@@ -36,7 +36,7 @@ struct Frame {
 
 struct RigOptions {
   std::string elf = BALLCHAIN_FIRMWARE_ELF;
-  Trajectory trajectory;
+  BoardTrajectory trajectory;
   std::vector<bool> present = {true, true, true, true};
   bool datasheet_noise = true;
   bool bus_log = false;

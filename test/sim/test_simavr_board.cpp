@@ -30,7 +30,7 @@ namespace {
 
 using ballchain::sim::Mlx90393Model;
 using ballchain::sim::SimavrBoard;
-using ballchain::sim::Trajectory;
+using ballchain::BoardTrajectory;
 using ballchain::sim::test::BoardRig;
 using ballchain::sim::test::kDeg;
 using ballchain::sim::test::print_window;
@@ -440,7 +440,7 @@ TEST(SimavrBoard, I2cOperationsTakeTheirBusTimeAt400kHz) {
 // phi turns too slowly at the top of psi for the same reason).
 TEST(SimavrBoard, FollowsASweepSampledAtEachConversionsEnd) {
   RigOptions o;
-  o.trajectory.kind = Trajectory::Kind::kSweep;
+  o.trajectory.kind = BoardTrajectory::Kind::kSweep;
   o.trajectory.sweep_period_s = 0.5;
   o.datasheet_noise = false;
   BoardRig rig(o);

@@ -6,7 +6,7 @@
 // parallel on busy cores and the emulator may fall behind real time.
 //
 // --trajectory sweep bends the chain as ballchain_sim's sweep does
-// (sweep_gamma, sim/field_source.hpp): the per-frame estimate of the frames
+// (sweep_gamma, ballchain/trajectory.hpp): the per-frame estimate of the frames
 // on the pty follows psi from straight to 150 deg and back, not a constant.
 #include <fcntl.h>
 #include <poll.h>
@@ -27,7 +27,7 @@
 #include "ballchain/setup.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/wire.h"
-#include "field_source.hpp"
+#include "ballchain/trajectory.hpp"
 
 namespace {
 
@@ -199,7 +199,7 @@ TEST(SimavrTool, SweepBendsTheChainLikeBallchainSim) {
       const double psi = ballchain::psi_from_gamma(e.params);
       psi_min = std::min(psi_min, psi);
       psi_max = std::max(psi_max, psi);
-      const double psi_true = ballchain::sim::sweep_gamma(t_sum_s / 4, kPeriod_s).norm();
+      const double psi_true = ballchain::sweep_gamma(t_sum_s / 4, kPeriod_s).norm();
       psi_err_deg.push_back(std::abs(psi - psi_true) / kDeg);
     }
   }

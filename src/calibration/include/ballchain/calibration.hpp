@@ -9,8 +9,9 @@
 //   datasheet's figure).
 // - compute_region_gains: the paper's section V-A. For each labelled shape
 //   gamma_k, e_M = max_t |q_kt - offset - q(gamma_k)| per channel and
-//   K_k = diag(e_M)^-1 (e_M floored), the table Algorithm 1 uses; a channel
-//   with no finite reading at a shape gets gain 0 (dropped there).
+//   K_k = diag(e_M)^-1 (e_M floored), the table Algorithm 1 uses, over the
+//   readings the estimator would use (channel_screen.hpp: finite, within
+//   range_T); a channel with none at a shape gets gain 0 (dropped there).
 // - identify_model: beyond the paper. With ceres::Problem, fit
 //
 //     min sum_frames sum_sensors rho( |(q_meas_j - o_j - q_j(gamma; theta)) / s|^2 )
@@ -70,8 +71,8 @@ struct TareResult {
 
 /// Mean and sample standard deviation of each channel over the frames.
 /// Throws CalibrationError when there are no frames, a frame has the wrong
-/// size, or a channel is never usable (non-finite readings, and readings at
-/// or beyond the sensor's range_T, are skipped).
+/// size, or a channel has no reading the screen passes (non-finite readings,
+/// and readings at or beyond the sensor's range_T, are skipped).
 TareResult compute_tare(const Setup& setup, const std::vector<Eigen::VectorXd>& frames);
 /// Why this tare looks wrong, one line each: readings dropped as saturated,
 /// and every channel whose spread (std_T) exceeds max_spread_ratio times the
@@ -98,8 +99,9 @@ struct RegionGainOptions {
 
 /// One RegionGain per distinct labelled shape (frames whose gamma agree to
 /// 1e-6 rad share a centre), with the setup's offsets subtracted first.
-/// Non-finite readings are skipped; a channel with none finite at a shape
-/// gets gain 0 there (dropped, as K = 0 means to the estimator).
+/// Readings the channel screen drops (not finite, at or beyond range_T) are
+/// skipped; a channel with none left at a shape gets gain 0 there (dropped,
+/// as K = 0 means to the estimator).
 std::vector<RegionGain> compute_region_gains(const Setup& setup, const std::vector<LabelledFrame>& frames,
                                              const RegionGainOptions& options = {});
 

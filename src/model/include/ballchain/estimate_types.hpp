@@ -14,9 +14,9 @@ namespace ballchain {
 
 /// Default channel gain: residuals in microtesla (1 / 1e-6 T).
 inline constexpr double kDefaultGainScale_T = 1e-6;
-/// A solve of a model with kDim parameters needs at least kDim + 1 usable
-/// channels (ShapeEstimator<M, N>::kMinUsableChannels); this is CC's (2 + 1).
-inline constexpr int kMinUsableChannels = 3;
+/// A solve of a model with kDim parameters needs at least kDim + 1 channels
+/// used (channel_screen.hpp) (ShapeEstimator<M, N>::kMinChannelsUsed); this is CC's (2 + 1).
+inline constexpr int kMinChannelsUsed = 3;
 
 enum class EstimateStatus : std::int8_t {
   /// LM stopped on a tolerance (gradient, step size, cost change or cost).
@@ -24,7 +24,7 @@ enum class EstimateStatus : std::int8_t {
   /// LM used options.max_iterations without meeting a tolerance; the result
   /// is the best point it found.
   kIterationLimit = 1,
-  /// Fewer than kMinUsableChannels channels were finite, unsaturated and of
+  /// Fewer than kMinChannelsUsed channels were finite, unsaturated and of
   /// non-zero gain. params is the previous estimate (straight if none); the
   /// track is kept; cost, covariance and chi are 0.
   kInvalidInput = 2,
@@ -55,11 +55,21 @@ inline constexpr double kMismatchTailProbability = 1e-4;
 
 const char* to_string(EstimateStatus status);
 
+/// The estimate may be used: the solve converged (on a warm start, a cold
+/// start or a recovery). The one test; server, monitor, view and tests share it.
+constexpr bool usable(EstimateStatus status) { return status == EstimateStatus::kConverged; }
+/// The solve gave a shape, usable or not (an iteration limit, a mismatch, an
+/// unobservable fit): not a bad input, a solver failure or an absent chain.
+/// The filter re-initialises only from such a solve.
+constexpr bool gives_shape(EstimateStatus status) {
+  return status != EstimateStatus::kInvalidInput && status != EstimateStatus::kSolverFailure &&
+         status != EstimateStatus::kNoSignal;
+}
+
 struct ShapeEstimate {
   EstimateStatus status = EstimateStatus::kInvalidInput;
-  /// The one test of "this estimate may be used": the solve converged (on a
-  /// warm start, a cold start or a recovery). Server, monitor and tests share it.
-  bool usable() const { return status == EstimateStatus::kConverged; }
+  /// The estimate may be used (ballchain::usable(status)).
+  bool usable() const { return ballchain::usable(status); }
   /// The shape model (id, parameter names and units; static storage) and
   /// its parameters x, model->dim entries in the model's units (CC: gamma,
   /// rad; phi_from_gamma / psi_from_gamma give its angles).

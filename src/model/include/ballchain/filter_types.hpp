@@ -136,7 +136,7 @@ enum class FilterStatus : std::int8_t {
   /// The frame failed the innovation gate: rejected, counted; the estimate
   /// is the prediction.
   kGated = 1,
-  /// Fewer than kMinUsableChannels usable channels: the estimate is the
+  /// Fewer than kMinChannelsUsed channels used: the estimate is the
   /// prediction (or nothing, before the first estimate).
   kPredicted = 2,
   /// Initialised from a cold start on this frame (the first usable frame).

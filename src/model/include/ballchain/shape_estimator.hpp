@@ -43,6 +43,7 @@
 #include <utility>
 #include <vector>
 
+#include "ballchain/channel_screen.hpp"
 #include "ballchain/estimate_types.hpp"
 #include "ballchain/estimator_options.hpp"
 #include "ballchain/field_model.hpp"
@@ -62,7 +63,7 @@ class ShapeEstimator {
   using Params = typename M::Params;
   using ParamsCov = Eigen::Matrix<double, kDim, kDim>;
   /// A solve needs at least this many usable channels (kDim unknowns + 1).
-  static constexpr int kMinUsableChannels = kDim + 1;
+  static constexpr int kMinChannelsUsed = kDim + 1;
 
   /// Throws std::invalid_argument when kNumChannels does not match the setup,
   /// the rig has no sensor, a sensor's range, sigma or offset is not a
@@ -158,7 +159,11 @@ class ShapeEstimator {
     o.function_tolerance = options_.function_tolerance;
     o.cost_threshold = 0.0;
   }
-  // Channel preparation: offsets, drops; returns the number of usable channels.
+  static const RigModel& checked(const RigModel& rig) {
+    if (rig.num_sensors() < 1) throw std::invalid_argument("ShapeEstimator: the rig has no sensor");
+    return rig;
+  }
+  // The channel screen (channel_screen.hpp); returns the number of channels used.
   int prepare(const Channels& q_meas_T, ShapeEstimate& out);
   Solve solve_from(const Params& x0, const Channels& gain);
   // The solve's cost at x (under gain_), for a point the model projected.
@@ -168,7 +173,7 @@ class ShapeEstimator {
   // Cost under the base gain: the one metric on which solves that used
   // different region gains can be compared.
   double base_cost(const Params& x);
-  int usable_count(const Channels& gain) const { return (gain.cwiseProduct(usable_).array() != 0.0).count(); }
+  int used_count(const Channels& gain) const { return (gain.cwiseProduct(screened_).array() != 0.0).count(); }
   const Channels& region_gain_near(const Params& x) const;
   ShapeEstimate cold_start(ShapeEstimate out);
   void finish(const Solve& solve, ShapeEstimate& out);
@@ -185,8 +190,7 @@ class ShapeEstimator {
   FieldModel<M> model_;
   EstimatorOptions options_;
   int num_channels_;
-  Channels offset_T_;
-  Channels range_T_;
+  ChannelScreen<kNumChannels> screen_;
   Channels base_gain_;               // 1 / kDefaultGainScale_T * noise_ratio_^-1 per channel
   Channels noise_ratio_;             // sigma_i / min sigma of the noise model (>= 1)
   Channels sigma_T_;                 // channel sigma in force: noise_T * noise_ratio_, else the rig's
@@ -201,9 +205,9 @@ class ShapeEstimator {
 
   // Per-call scratch (members, so nothing is allocated per call).
   Channels q_T_;        // measurement with offsets removed, dropped channels 0
-  Channels usable_;     // 1 for a usable channel, 0 for a dropped one
-  Channels used_;       // usable and of non-zero gain in the final solve
-  Channels gain_;       // gain of the current solve, masked by usable_
+  Channels screened_;   // 1 for a channel the screen passed, 0 for a dropped one
+  Channels used_;       // screened and of non-zero gain in the final solve
+  Channels gain_;       // gain of the current solve, masked by screened_
   Channels q_model_T_;
   Eigen::Matrix<double, kNumChannels, kDim> J_q_x_;
   Params anchor_ = Params::Zero();
@@ -255,7 +259,7 @@ bool ShapeEstimator<M, N>::Residual<P>::operator()(const double* y, double* resi
 
 template <typename M, int N>
 ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const EstimatorOptions& options)
-    : model_(rig, std::move(model)), options_(options), num_channels_(rig.num_channels()) {
+    : model_(rig, std::move(model)), options_(options), num_channels_(rig.num_channels()), screen_(checked(rig), "ShapeEstimator") {
   if (N != Eigen::Dynamic && N != num_channels_) {
     throw std::invalid_argument("ShapeEstimator<" + std::to_string(N) + ">: the rig has " +
                                 std::to_string(num_channels_) + " channels");
@@ -263,21 +267,7 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
   std::string why;
   if (!options_.IsValid(&why)) throw std::invalid_argument(why);
   if (!std::isfinite(options_.noise_T)) throw std::invalid_argument("estimator.noise_T: must be finite");
-  if (rig.num_sensors() < 1) throw std::invalid_argument("ShapeEstimator: the rig has no sensor");
   const int n = num_channels_;
-  offset_T_.resize(n);
-  range_T_.resize(n);
-  for (int j = 0; j < rig.num_sensors(); ++j) {
-    const SensorModel& s = rig.sensors[j];
-    // A non-finite or non-positive value here would turn every drop test and
-    // weight into NaN: refuse it at start-up.
-    if (!s.offset_T.allFinite() || !(s.range_T > 0.0) || !(s.sigma_T.array() > 0.0).all() || !s.sigma_T.allFinite()) {
-      throw std::invalid_argument("ShapeEstimator: sensor " + std::to_string(j) +
-                                  ": offset_T must be finite, range_T and sigma_T positive and finite");
-    }
-    offset_T_.template segment<3>(3 * j) = s.offset_T;
-    range_T_.template segment<3>(3 * j).setConstant(s.range_T);
-  }
   const Eigen::VectorXd sigma = rig.channel_sigma_T();
   noise_ratio_ = sigma / sigma.minCoeff();
   base_gain_ = noise_ratio_.cwiseInverse() / kDefaultGainScale_T;
@@ -311,7 +301,7 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
     if (e == e) min_grid_energy_ = std::min(min_grid_energy_, e);  // NaN: a sensor on a ball centre
   }
   q_T_.resize(n);
-  usable_.resize(n);
+  screened_.resize(n);
   used_.resize(n);
   gain_.resize(n);
   q_model_T_.resize(n);
@@ -322,7 +312,7 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
   // Size both solvers' buffers now (dynamic sizes allocate on first use), so
   // no later call allocates, whichever path it takes.
   q_T_ = grid_q_T_.col(0);
-  usable_.setOnes();
+  screened_.setOnes();
   gain_ = base_gain_;
   Params x = grid_x_[0];
   interior_solver_.Solve(make_residual<kDim>(), &x);
@@ -336,31 +326,17 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
 
 template <typename M, int N>
 int ShapeEstimator<M, N>::prepare(const Channels& q_meas_T, ShapeEstimate& out) {
-  int used = 0;
-  out.dropped_not_finite = 0;
-  out.dropped_saturated = 0;
-  for (int i = 0; i < num_channels_; ++i) {
-    const double raw = q_meas_T[i];
-    const std::uint64_t bit = i < 64 ? (std::uint64_t{1} << i) : 0;
-    bool ok = true;
-    if (!std::isfinite(raw)) {
-      out.dropped_not_finite |= bit;
-      ok = false;
-    } else if (std::abs(raw) >= range_T_[i]) {
-      out.dropped_saturated |= bit;
-      ok = false;
-    }
-    usable_[i] = ok ? 1.0 : 0.0;
-    q_T_[i] = ok ? raw - offset_T_[i] : 0.0;
-    used += ok ? 1 : 0;
-  }
+  ChannelDrops drops;
+  const int used = screen_.screen(q_meas_T, 0, q_T_, screened_, drops);
+  out.dropped_not_finite = drops.not_finite;
+  out.dropped_saturated = drops.saturated;
   out.channels_used = used;
   return used;
 }
 
 template <typename M, int N>
 typename ShapeEstimator<M, N>::Solve ShapeEstimator<M, N>::solve_from(const Params& x0, const Channels& gain) {
-  gain_ = gain.cwiseProduct(usable_);
+  gain_ = gain.cwiseProduct(screened_);
   Solve s;
   s.gain = &gain;
   Params x = x0;
@@ -420,7 +396,7 @@ typename ShapeEstimator<M, N>::Solve ShapeEstimator<M, N>::solve_with_reweightin
     const Channels& region_gain = region_gain_near(s.x);
     // A region that zeroes all but a few of the usable channels cannot
     // determine the shape: keep the previous solve.
-    if (usable_count(region_gain) < kMinUsableChannels) break;
+    if (used_count(region_gain) < kMinChannelsUsed) break;
     const Solve next = solve_from(s.x, region_gain);
     iterations += next.iterations;
     if (!next.finite) break;
@@ -435,7 +411,7 @@ double ShapeEstimator<M, N>::base_cost(const Params& x) {
   model_.evaluate(x, q_model_T_);
   double cost = 0.0;
   for (int i = 0; i < num_channels_; ++i) {
-    const double r = base_gain_[i] * usable_[i] * (q_model_T_[i] - q_T_[i]);
+    const double r = base_gain_[i] * screened_[i] * (q_model_T_[i] - q_T_[i]);
     cost += r * r;
   }
   return 0.5 * cost;
@@ -451,7 +427,7 @@ void ShapeEstimator<M, N>::finish(const Solve& solve, ShapeEstimate& out) {
 
   // Gain of the final solve (a region's when Algorithm 1 ran); channels it
   // zeroes do not count as used.
-  gain_ = solve.gain->cwiseProduct(usable_);
+  gain_ = solve.gain->cwiseProduct(screened_);
   for (int i = 0; i < num_channels_; ++i) used_[i] = gain_[i] != 0.0 ? 1.0 : 0.0;
   out.channels_used = static_cast<int>(used_.sum());
   if (cache_.x == solve.x) {
@@ -567,7 +543,7 @@ ShapeEstimate ShapeEstimator<M, N>::cold_start(ShapeEstimate out) {
   // Score every grid point, then pick the best few that are not neighbours
   // of a better pick (non-maximum suppression), so the candidates cover
   // distinct basins instead of clustering in the best one.
-  gain_ = base_gain_.cwiseProduct(usable_);
+  gain_ = base_gain_.cwiseProduct(screened_);
   for (Eigen::Index g = 0; g < grid_q_T_.cols(); ++g) {
     double cost = 0.0;
     for (int i = 0; i < num_channels_; ++i) {
@@ -644,8 +620,8 @@ template <typename M, int N>
 ShapeEstimate ShapeEstimator<M, N>::estimate(const Channels& q_meas_T) {
   check_size(q_meas_T);
   ShapeEstimate out;
-  if (prepare(q_meas_T, out) < kMinUsableChannels) return invalid(out, EstimateStatus::kInvalidInput);
-  if (no_signal(q_T_, usable_)) return invalid(out, EstimateStatus::kNoSignal);
+  if (prepare(q_meas_T, out) < kMinChannelsUsed) return invalid(out, EstimateStatus::kInvalidInput);
+  if (no_signal(q_T_, screened_)) return invalid(out, EstimateStatus::kNoSignal);
   out = cold_start(out);
   if (out.status != EstimateStatus::kSolverFailure) {
     has_track_ = true;
@@ -660,8 +636,8 @@ ShapeEstimate ShapeEstimator<M, N>::track(const Channels& q_meas_T) {
   check_size(q_meas_T);
   if (!has_track_) return estimate(q_meas_T);
   ShapeEstimate out;
-  if (prepare(q_meas_T, out) < kMinUsableChannels) return invalid(out, EstimateStatus::kInvalidInput);
-  if (no_signal(q_T_, usable_)) return invalid(out, EstimateStatus::kNoSignal);
+  if (prepare(q_meas_T, out) < kMinChannelsUsed) return invalid(out, EstimateStatus::kInvalidInput);
+  if (no_signal(q_T_, screened_)) return invalid(out, EstimateStatus::kNoSignal);
   const Solve warm = solve_with_reweighting(track_x_);
   ShapeEstimate result = out;
   result.iterations = warm.iterations;

@@ -55,6 +55,7 @@
 #include <string>
 #include <vector>
 
+#include "ballchain/channel_screen.hpp"
 #include "ballchain/field_model.hpp"
 #include "ballchain/filter_types.hpp"
 #include "ballchain/motion_model.hpp"
@@ -80,7 +81,7 @@ class ShapeFilter {
   using StateCov = Eigen::Matrix<double, kStateDim, kStateDim>;
   using Record = FilterStepRecordOf<kStateDim>;
   static constexpr int kMaxModes = 3;
-  static constexpr int kMinUsableChannels = kDim + 1;
+  static constexpr int kMinChannelsUsed = kDim + 1;
 
   /// Throws std::invalid_argument for a channel-count mismatch or options
   /// out of range (start-up only).
@@ -125,12 +126,6 @@ class ShapeFilter {
   void predict_mode(const Mode& m, double dt, const State& x0, const StateCov& P0, State& x, StateCov& P,
                     StateCov& F) const;
   void constrain(State& x, const StateCov& P) const;
-  // A solve that gives a shape (a re-initialisation starts from it, a time
-  // fault reports it).
-  static bool has_solution(const ShapeEstimate& e) {
-    return e.status != EstimateStatus::kInvalidInput && e.status != EstimateStatus::kSolverFailure &&
-           e.status != EstimateStatus::kNoSignal;
-  }
   // The clock did not advance since the last frame the filter took.
   bool clock_stood_still(double dt) const {
     return (initialised_ || clock_stalled_) && dt >= 0.0 && dt < options_.min_step_s;
@@ -152,11 +147,12 @@ class ShapeFilter {
   FilterOptions options_;
   int num_channels_;
   int num_modes_;
-  Channels offset_T_, range_T_, sigma_T_;
+  ChannelScreen<kNumChannels> screen_;
+  Channels sigma_T_;
   std::vector<double> gate_;  // gate_[dof], sized at construction
 
   // Per-call scratch.
-  Channels z_T_, weight_, q_model_T_, q_cold_T_;
+  Channels z_T_, screened_, weight_, q_model_T_, q_cold_T_;
   Eigen::Matrix<double, kNumChannels, kDim> J_q_x_;
 
   Mode modes_[kMaxModes];
@@ -205,7 +201,7 @@ std::vector<FilterEstimate> filter_and_smooth(const RigModel& rig, const std::ve
 
 template <typename M, int N>
 ShapeFilter<M, N>::ShapeFilter(const RigModel& rig, const FilterOptions& options)
-    : estimator_(rig), options_(options), num_channels_(rig.num_channels()) {
+    : estimator_(rig), options_(options), num_channels_(rig.num_channels()), screen_(rig, "ShapeFilter") {
   const int n = num_channels_;
   if (N != Eigen::Dynamic && N != n) {
     throw std::invalid_argument("ShapeFilter<" + std::to_string(N) + ">: the rig has " + std::to_string(n) +
@@ -219,12 +215,6 @@ ShapeFilter<M, N>::ShapeFilter(const RigModel& rig, const FilterOptions& options
     throw std::invalid_argument("filter sigma_T: need " + std::to_string(n) + " positive entries");
   }
   sigma_T_ = (sigma.array().square() + o.model_sigma_T * o.model_sigma_T).sqrt().matrix();
-  offset_T_.resize(n);
-  range_T_.resize(n);
-  for (int j = 0; j < rig.num_sensors(); ++j) {
-    offset_T_.template segment<3>(3 * j) = rig.sensors[j].offset_T;
-    range_T_.template segment<3>(3 * j).setConstant(rig.sensors[j].range_T);
-  }
   gate_.resize(static_cast<std::size_t>(n) + 1);
   for (int k = 0; k <= n; ++k) {
     gate_[k] = o.gate_innovations ? detail::chi_square_quantile_upper(k, o.gate_tail_probability)
@@ -232,6 +222,7 @@ ShapeFilter<M, N>::ShapeFilter(const RigModel& rig, const FilterOptions& options
   }
   agreement_gate_ = detail::chi_square_quantile_upper(kDim, o.gate_tail_probability);
   z_T_.resize(n);
+  screened_.resize(n);
   weight_.resize(n);
   q_model_T_.resize(n);
   q_cold_T_.resize(n);
@@ -255,28 +246,16 @@ ShapeFilter<M, N>::ShapeFilter(const RigModel& rig, const FilterOptions& options
 template <typename M, int N>
 int ShapeFilter<M, N>::prepare(const Channels& q_meas_T, std::uint64_t exclude_mask, FilterEstimate& out) {
   ShapeEstimate& s = out.shape;
-  s.dropped_not_finite = s.dropped_saturated = 0;
-  out.excluded = 0;
-  int used = 0;
+  ChannelDrops drops;
+  const int used = screen_.screen(q_meas_T, exclude_mask, z_T_, screened_, drops);
+  s.dropped_not_finite = drops.not_finite;
+  s.dropped_saturated = drops.saturated;
+  out.excluded = drops.excluded;
   for (int i = 0; i < num_channels_; ++i) {
-    const double raw = q_meas_T[i];
-    const std::uint64_t bit = i < 64 ? (std::uint64_t{1} << i) : 0;
-    bool ok = true;
-    if (!std::isfinite(raw)) {
-      s.dropped_not_finite |= bit;
-      ok = false;
-    } else if (std::abs(raw) >= range_T_[i]) {
-      s.dropped_saturated |= bit;
-      ok = false;
-    } else if ((exclude_mask & bit) != 0) {
-      out.excluded |= bit;
-      ok = false;
-    }
+    const bool ok = screened_[i] != 0.0;
     weight_[i] = ok ? 1.0 / (noise_scale_ * sigma_T_[i] * sigma_T_[i]) : 0.0;
-    z_T_[i] = ok ? raw - offset_T_[i] : 0.0;
     // The cold start sees the same channels (NaN for a left-out one).
-    q_cold_T_[i] = ok ? raw : std::numeric_limits<double>::quiet_NaN();
-    used += ok ? 1 : 0;
+    q_cold_T_[i] = ok ? q_meas_T[i] : std::numeric_limits<double>::quiet_NaN();
   }
   s.channels_used = used;
   return used;
@@ -493,7 +472,7 @@ void ShapeFilter<M, N>::record_restart(const State& x, const StateCov& P, const 
 template <typename M, int N>
 bool ShapeFilter<M, N>::reinitialise(FilterReinitCause cause, FilterEstimate& out) {
   const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
-  if (!has_solution(cold)) return false;
+  if (!gives_shape(cold.status)) return false;
   State x;
   StateCov P;
   ParamsCov A;
@@ -533,7 +512,7 @@ void ShapeFilter<M, N>::time_fault(FilterEstimate& out) {
   clock_stalled_ = true;
   out.status = FilterStatus::kTimeFault;
   adopt_report(frame, out);
-  if (!has_solution(frame)) {  // nothing to report but the solve's status
+  if (!gives_shape(frame.status)) {  // nothing to report but the solve's status
     out.params_rate.setZero(kDim);
     out.state_cov.setZero(kStateDim, kStateDim);
     record_ = Record();
@@ -564,7 +543,7 @@ FilterEstimate ShapeFilter<M, N>::update(const Channels& q_meas_T, double t_s, s
   out.t_s = t_s;
   const int used = prepare(q_meas_T, exclude_mask, out);
   // Chain absent (a field weaker than any shape makes): no update, no start.
-  const bool absent = used >= kMinUsableChannels && estimator_.no_signal(z_T_, weight_);
+  const bool absent = used >= kMinChannelsUsed && estimator_.no_signal(z_T_, weight_);
   out.nis_dof = used;
   out.gate = gate(used);
   auto finish = [&]() -> FilterEstimate& {
@@ -587,7 +566,7 @@ FilterEstimate ShapeFilter<M, N>::update(const Channels& q_meas_T, double t_s, s
   if (!initialised_ || gap) {
     out.dt_s = initialised_ ? dt : 0.0;
     const FilterReinitCause cause = gap ? FilterReinitCause::kTimeGap : pending_cause_;
-    if (used >= kMinUsableChannels && !absent && reinitialise(cause, out)) {
+    if (used >= kMinChannelsUsed && !absent && reinitialise(cause, out)) {
       t_prev_s_ = t_s;
       return finish();
     }
@@ -673,7 +652,7 @@ FilterEstimate ShapeFilter<M, N>::update(const Channels& q_meas_T, double t_s, s
     record_.status = status;
   };
 
-  if (used < kMinUsableChannels || absent) {
+  if (used < kMinChannelsUsed || absent) {
     coast(FilterStatus::kPredicted);
     if (absent) out.shape.status = EstimateStatus::kNoSignal;
     return finish();
@@ -829,7 +808,7 @@ bool ShapeFilter<M, N>::check_consistency(double dt, int used, const State& x, c
   }
   time_since_check_s_ = 0.0;
   const ShapeEstimate cold = estimator_.estimate(q_cold_T_);
-  if (!has_solution(cold)) return false;
+  if (!gives_shape(cold.status)) return false;
   const Params d = shape_model().minus(Params(cold.params), x.template head<kDim>());
   const Eigen::LDLT<ParamsCov> S(P.template topLeftCorner<kDim, kDim>() + ParamsCov(cold.params_cov));
   if (!(d.dot(S.solve(d)) > agreement_gate_)) return false;

@@ -53,7 +53,7 @@ shape_t to_message(const ShapeEstimate& estimate, std::int64_t utime, std::int32
 /// The filter's estimate: its posterior, filter_status and params_rate (gamma_rate).
 shape_t to_message(const FilterEstimate& estimate, std::int64_t utime, std::int32_t seq, std::int32_t latency_us);
 /// ShapeEstimate::usable() of a received message: its solve converged.
-inline bool usable(const shape_t& m) { return m.status == static_cast<std::int8_t>(EstimateStatus::kConverged); }
+inline bool usable(const shape_t& m) { return ballchain::usable(static_cast<EstimateStatus>(m.status)); }
 /// shape_t.source values.
 inline constexpr std::int8_t kSourcePerFrame = 0, kSourceFilter = 1, kSourceTruth = 2;
 /// What a received estimate's status says, in the library's words

@@ -8,7 +8,7 @@
 //       [--earth-uT X,Y,Z] [--seed N] [--elf PATH] [--no-realtime]
 //       [--duration-s D]
 //
-// --trajectory sweep is ballchain_sim's sweep (sweep_gamma, field_source.hpp):
+// --trajectory sweep is ballchain_sim's sweep (sweep_gamma, ballchain/trajectory.hpp):
 // psi 0 -> 150 deg -> 0 per --sweep-period-s while phi turns 360 deg per
 // three periods; --phi-deg / --psi-deg set the static shape.
 //
@@ -35,8 +35,8 @@
 #include <thread>
 
 #include "app_support.hpp"
+#include "ballchain/chain_field_source.hpp"
 #include "ballchain/setup.hpp"
-#include "field_source.hpp"
 #include "simavr_board.hpp"
 
 namespace {
@@ -92,12 +92,12 @@ int run(int argc, char** argv) {
   const std::optional<ballchain::Setup> loaded = ballchain::app::load_setup("ballchain_simavr_board", setup_path);
   if (!loaded) return ballchain::app::kExitUsage;
   const ballchain::Setup& setup = *loaded;
-  ballchain::sim::Trajectory traj;
-  traj.kind = trajectory == "sweep" ? ballchain::sim::Trajectory::Kind::kSweep : ballchain::sim::Trajectory::Kind::kStatic;
+  ballchain::BoardTrajectory traj;
+  traj.kind = trajectory == "sweep" ? ballchain::BoardTrajectory::Kind::kSweep : ballchain::BoardTrajectory::Kind::kStatic;
   traj.phi_rad = phi_deg * ballchain::kRadPerDeg;
   traj.psi_rad = psi_deg * ballchain::kRadPerDeg;
   traj.sweep_period_s = sweep_period_s;
-  const ballchain::sim::ChainFieldSource field(setup, traj,
+  const ballchain::ChainFieldSource field(setup, traj,
                                                Eigen::Vector3d(earth_uT[0], earth_uT[1], earth_uT[2]) * 1e-6);
   std::vector<uint8_t> addrs;
   for (const auto& s : setup.sensors) addrs.push_back(static_cast<uint8_t>(s.i2c_address));
