@@ -86,6 +86,14 @@ class CcWithInsertion {
     return out;
   }
   double seed_separation(const EstimatorOptions& o) const { return cc_.seed_separation(o); }
+  // The analyses' slice: CC's (phi, psi), the insertion held at 0.
+  static ShapeSlice slice() { return ConstantCurvature::slice(); }
+  Params from_slice(const Eigen::Vector2d& ab) const {
+    Params x;
+    x << cc_.from_slice(ab), 0.0;
+    return x;
+  }
+  Eigen::Vector2d to_slice(const Params& x) const { return cc_.to_slice(x.head<2>()); }
 
  private:
   ConstantCurvature cc_;
@@ -218,6 +226,18 @@ TYPED_TEST(ShapeModelConformance, TheBoundaryChartLiesOnTheBound) {
       }
     }
   }
+}
+
+// A model with an analysis slice maps it both ways (CC: (phi, psi) <-> gamma;
+// the 3-parameter model holds its insertion at 0 on it).
+TYPED_TEST(ShapeModelConformance, TheSliceRoundTrips) {
+  using M = TypeParam;
+  static_assert(ballchain::detail::has_slice<M>::value, "every model of the suite has a slice");
+  const M& model = this->model;
+  for (const Eigen::Vector2d& ab : {Eigen::Vector2d(0.3, 1.1), Eigen::Vector2d(-2.5, 0.2), Eigen::Vector2d(1.7, 3.0)}) {
+    EXPECT_LT((model.to_slice(model.from_slice(ab)) - ab).norm(), 1e-12) << ab.transpose();
+  }
+  EXPECT_STRNE(M::slice().names[0], M::slice().names[1]);
 }
 
 TYPED_TEST(ShapeModelConformance, SeedsAreFeasibleAndDistinct) {

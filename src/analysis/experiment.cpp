@@ -20,6 +20,7 @@
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
 #include "ballchain/trajectory.hpp"
+#include "analysed_model.hpp"
 
 namespace ballchain {
 
@@ -90,7 +91,8 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
   std::seed_seq seq{static_cast<std::uint64_t>(options.seed), stream};
   std::mt19937_64 rng(seq);
   SimulatedRig rig(nominal, errors, rng);
-  const CcFieldModel truth_model(rig_model(rig.truth()));
+  const FieldModel<detail::AnalysedModel> truth_model(rig_model(rig.truth()));
+  const detail::AnalysedModel& shape = truth_model.shape_model();
 
   std::vector<Eigen::VectorXd> empty;
   for (int i = 0; i < options.tare_frames; ++i) empty.push_back(rig.empty_frame(rng));
@@ -100,7 +102,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
   const std::vector<Eigen::Vector2d> grid = paper_experiment_grid_deg();
   std::vector<LabelledFrame> calibration;
   for (const Eigen::Vector2d& shape_deg : grid) {
-    const Eigen::Vector2d gamma = gamma_from_phi_psi(shape_deg[0] * kRadPerDeg, shape_deg[1] * kRadPerDeg);
+    const Eigen::Vector2d gamma = detail::slice_params(shape, shape_deg[0], shape_deg[1]);
     for (int s = 0; s < options.samples; ++s) calibration.push_back({gamma, rig.frame(gamma, rng)});
   }
   // The paper's method: nominal model, tare, region gains, Algorithm 1 (N = 2).
@@ -126,7 +128,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
   for (double t = 0.0; t <= path.duration(); t += period_s + jitter(rng)) {
     int segment = 0;
     const Eigen::Vector2d phi_psi = path.at(t, &segment);
-    const Eigen::Vector2d gamma = gamma_from_phi_psi(phi_psi[0], phi_psi[1]);
+    const Eigen::Vector2d gamma = shape.from_slice(phi_psi);
     frames.push_back(rig.frame(gamma, rng));
     times.push_back(t);
     truth.push_back(gamma);
@@ -141,7 +143,7 @@ void run_one_rig(const Setup& nominal, const RigErrorModel& errors, const Experi
     const Setup* setup;
   };
   for (const Method& method : {Method{"paper", &paper}, Method{"ballchain", &calibrated}}) {
-    CcShapeEstimator<> per_frame(rig_model(*method.setup));
+    ShapeEstimator<detail::AnalysedModel> per_frame(rig_model(*method.setup));
     FilterOptions filter_options;
     filter_options.sigma_T = channel_sigma_T(*method.setup);
     std::vector<FilterEstimate> filtered;
@@ -201,6 +203,7 @@ EstimatorErrors all_holds(const RunErrors& run, const std::string& method) {
 }  // namespace
 
 ExperimentResult run_experiment(const Setup& nominal, const ExperimentOptions& options) {
+  detail::check_analysed_model(nominal, "experiment");
   if (std::string why; !options.IsValid(&why)) throw std::invalid_argument(why);
   ExperimentResult result;
   result.chain_length_m = nominal.chain.length_m();

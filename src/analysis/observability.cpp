@@ -1,5 +1,6 @@
 // SPDX-License-Identifier: BSD-3-Clause
-// The observability map chi(phi, psi) (the paper's Fig. 3; ballchain/analysis.hpp).
+// The observability map chi over the model's slice, (phi, psi) (the paper's
+// Fig. 3; ballchain/analysis.hpp).
 
 #include "ballchain/analysis.hpp"
 
@@ -18,6 +19,7 @@
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
+#include "analysed_model.hpp"
 
 namespace ballchain {
 
@@ -38,12 +40,6 @@ std::vector<double> inclusive_range(double lo, double hi, double step) {
 }  // namespace
 
 
-double observability_chi(const CcFieldModel& model, const Eigen::Vector2d& gamma) {
-  Eigen::MatrixX2d J;
-  model.field_T(gamma, &J);
-  return detail::reciprocal_condition(J.transpose() * J);
-}
-
 std::vector<ObservabilityPoint> observability_grid(const Setup& setup, double phi_step_deg, double psi_step_deg) {
   if (!(phi_step_deg > 0.0) || !(psi_step_deg > 0.0)) throw std::invalid_argument("grid steps must be positive");
   // Refuse before building anything: the grid is kept whole until printed.
@@ -54,14 +50,15 @@ std::vector<ObservabilityPoint> observability_grid(const Setup& setup, double ph
         << "): use larger --phi-step-deg / --psi-step-deg";
     throw std::invalid_argument(why.str());
   }
-  const CcFieldModel model(rig_model(setup));
+  detail::check_analysed_model(setup, "observability");
+  const FieldModel<detail::AnalysedModel> model(rig_model(setup));
   std::vector<ObservabilityPoint> out;
   for (double psi : inclusive_range(0.0, 180.0, psi_step_deg)) {
     for (double phi : inclusive_range(-180.0, 180.0, phi_step_deg)) {
       ObservabilityPoint p;
       p.phi_deg = phi;
       p.psi_deg = psi;
-      p.chi_pct = 100.0 * observability_chi(model, gamma_from_phi_psi(phi * kRadPerDeg, psi * kRadPerDeg));
+      p.chi_pct = 100.0 * observability_chi(model, detail::slice_params(model.shape_model(), phi, psi));
       out.push_back(p);
     }
   }

@@ -18,6 +18,7 @@
 #include "ballchain/sensor_noise.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
+#include "analysed_model.hpp"
 
 namespace ballchain {
 
@@ -63,19 +64,20 @@ std::vector<SensitivityRow> sensitivity_analysis(const Setup& setup, const Sensi
   // of each |q_i| regardless of axis): the estimator is told so (equal
   // noise_T on every axis, hence uniform channel weights, as the paper's
   // estimator without region gains), not the datasheet's z / xy ratio.
+  detail::check_analysed_model(setup, "sensitivity");
   Setup uniform = setup;
   for (SensorSpec& s : uniform.sensors) s.noise_T = Eigen::Vector3d::Constant(1e-6);
-  CcShapeEstimator<> estimator(rig_model(uniform));
-  const CcFieldModel& model = estimator.model();
+  ShapeEstimator<detail::AnalysedModel> estimator(rig_model(uniform));
+  const FieldModel<detail::AnalysedModel>& model = estimator.model();
   const double length_m = model.chain_length_m();
   std::vector<SensitivityRow> rows;
   const int total = static_cast<int>(options.phi_deg.size() * options.psi_deg.size());
   int config = 0;
   for (double phi : options.phi_deg) {
     for (double psi : options.psi_deg) {
-      const Eigen::Vector2d gamma = gamma_from_phi_psi(phi * kRadPerDeg, psi * kRadPerDeg);
-      const Eigen::VectorXd q = model.field_T(gamma);
-      const Eigen::Vector3d tip = model.tip_m(gamma);
+      const detail::AnalysedModel::Params x = detail::slice_params(model.shape_model(), phi, psi);
+      const Eigen::VectorXd q = model.field_T(x);
+      const Eigen::Vector3d tip = model.tip_m(x);
       for (std::size_t l = 0; l < options.noise_pct.size(); ++l) {
         std::seed_seq seq{static_cast<std::uint64_t>(options.seed), static_cast<std::uint64_t>(config),
                           static_cast<std::uint64_t>(l)};

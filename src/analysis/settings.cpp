@@ -20,6 +20,7 @@
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
 #include "ballchain/trajectory.hpp"
+#include "analysed_model.hpp"
 
 namespace ballchain {
 
@@ -79,7 +80,8 @@ std::function<Eigen::Vector2d(double)> make_motion(const SettingsOptions& o, std
 
 SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
   if (std::string why; !o.IsValid(&why)) throw std::invalid_argument(why);
-  const CcFieldModel model(rig_model(setup));
+  detail::check_analysed_model(setup, "settings");
+  const FieldModel<detail::AnalysedModel> model(rig_model(setup));
   Eigen::VectorXd offset(setup.num_channels());
   for (int j = 0; j < setup.num_sensors(); ++j) offset.segment<3>(3 * j) = setup.sensors[j].offset_T;
 
@@ -95,7 +97,7 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
     motions.push_back(make_motion(o, rng));
     for (double t : eval_t) {
       const Eigen::Vector2d pp = motions[r](t);
-      eval_tip[r].push_back(model.tip_m(gamma_from_phi_psi(pp[0], pp[1])));
+      eval_tip[r].push_back(model.tip_m(model.shape_model().from_slice(pp)));
     }
   }
 
@@ -137,13 +139,13 @@ SettingsResult predict_settings(const Setup& setup, const SettingsOptions& o) {
                           static_cast<std::uint64_t>(osr), static_cast<std::uint64_t>(dig_filt), std::uint64_t{1}};
         std::mt19937_64 rng(seq);
         std::normal_distribution<double> normal(0.0, 1.0);
-        CcShapeEstimator<> per_frame(rig_model(candidate));
-        CcShapeFilter<> filter(rig_model(candidate), filter_options);
+        ShapeEstimator<detail::AnalysedModel> per_frame(rig_model(candidate));
+        ShapeFilter<detail::AnalysedModel> filter(rig_model(candidate), filter_options);
         std::vector<Eigen::Vector3d> tip_track(frames), tip_filter(frames);
         for (int k = 0; k < frames; ++k) {
           const double t_mid = (k + 0.5) * T;
           const Eigen::Vector2d pp = motions[r](t_mid);
-          Eigen::VectorXd q = model.field_T(gamma_from_phi_psi(pp[0], pp[1])) + offset;
+          Eigen::VectorXd q = model.field_T(model.shape_model().from_slice(pp)) + offset;
           for (int i = 0; i < q.size(); ++i) {
             q[i] += sigma[i] * normal(rng);
             q[i] = lsb[i] * std::round(q[i] / lsb[i]);

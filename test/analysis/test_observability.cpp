@@ -54,6 +54,26 @@ TEST(Observability, ChiMatchesANumericJacobian) {
   }
 }
 
+// The analyses work on constant curvature's (phi, psi) slice; a setup of
+// another shape model is refused with one line naming both, by each.
+TEST(Observability, TheAnalysesRefuseASetupOfAnotherShapeModel) {
+  ballchain::Setup setup = paper("paper_config_I.yaml");
+  setup.shape_model.type = "two_sections";
+  try {
+    observability_grid(setup, 10.0, 10.0);
+    FAIL() << "another model was analysed";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(),
+                 "observability: the analyses run on constant_curvature's (phi, psi) slice; the setup's shape model is "
+                 "two_sections");
+  }
+  ballchain::SensitivityOptions few;
+  few.samples = 1;
+  EXPECT_THROW(sensitivity_analysis(setup, few), std::invalid_argument);
+  EXPECT_THROW(run_experiment(setup, {}), std::invalid_argument);
+  EXPECT_THROW(predict_settings(setup, {}), std::invalid_argument);
+}
+
 // Config I: ~100 % straight, independent of phi, falling to 30-40 % at psi = 180.
 TEST(Observability, ConfigIMatchesThePaper) {
   const auto grid = observability_grid(paper("paper_config_I.yaml"), 5.0, 5.0);

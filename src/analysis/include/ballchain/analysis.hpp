@@ -34,21 +34,33 @@
 #include "ballchain/option_rules.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/simulated_rig.hpp"
+#include "ballchain/statistics.hpp"
 
 namespace ballchain {
 
 // ---------------------------------------------------------------------------
 // Observability
 
+// The analyses work in a named 2-D slice of the shape model's parameters
+// (shape_model.hpp: ShapeSlice): constant curvature's (phi, psi), so their
+// tables and figures are the paper's. A setup of another shape model is
+// refused (std::invalid_argument, one line naming the slice and the model).
+
 struct ObservabilityPoint {
   double phi_deg = 0.0;
   double psi_deg = 0.0;
-  /// 100 sigma_min / sigma_max of J_q_gamma (uniform channel weights).
+  /// 100 sigma_min / sigma_max of J_q_x (uniform channel weights).
   double chi_pct = 0.0;
 };
 
-/// chi of J_q_gamma at gamma, in [0, 1].
-double observability_chi(const CcFieldModel& model, const Eigen::Vector2d& gamma);
+/// chi of J_q_x = dq/dx at x (all of the model's parameters; CC: gamma),
+/// in [0, 1].
+template <typename M>
+double observability_chi(const FieldModel<M>& model, const typename M::Params& x) {
+  Eigen::Matrix<double, Eigen::Dynamic, M::kDim> J;
+  model.field_T(x, &J);
+  return detail::reciprocal_condition(J.transpose() * J);
+}
 
 /// phi over [-180, 180] and psi over [0, 180] deg, both ends included (the
 /// last step is shortened when the step does not divide the range). Rows in

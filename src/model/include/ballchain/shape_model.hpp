@@ -61,6 +61,15 @@
 //   double seed_separation(const EstimatorOptions& options) const;
 //     Start-up only: the cold start scores every seed and refines the best
 //     few that lie at least seed_separation apart (Euclidean, parameter units).
+//
+//   static ShapeSlice slice();                          (optional, with the two below)
+//   Params from_slice(const Eigen::Vector2d& ab) const;
+//   Eigen::Vector2d to_slice(const Params& x) const;
+//     A named 2-D slice of the parameters, the plane the analyses work in
+//     (the observability map, the sensitivity grid, the experiment's and the
+//     settings predictor's paths): x at slice coordinates (a, b), in radians
+//     or metres, and back. CC: (phi, psi), the paper's figures. A model with
+//     more parameters says in its documentation where it holds the others.
 
 #include <Eigen/Core>
 #include <type_traits>
@@ -85,6 +94,13 @@ struct ShapeModelInfo {
   int dim;                         ///< = M::kDim
   const char* const* param_names;  ///< dim names, [A-Za-z0-9_] (CSV columns, LCM, Python)
   const char* const* param_units;  ///< dim units ("rad", "m", ...)
+};
+
+/// The names of a model's 2-D slice (M::slice(), optional): the analyses'
+/// tables print coordinate i as column NAMES[i]_TABLE_UNIT.
+struct ShapeSlice {
+  const char* names[2];    ///< e.g. {"phi", "psi"}
+  const char* table_unit;  ///< "deg" (radians, printed in degrees) or "m"
 };
 
 /// How the filter moves one parameter between frames (M::motion(i), optional).
@@ -187,6 +203,19 @@ struct has_boundary_chart<
                    decltype(std::declval<const M&>().from_boundary(
                        std::declval<const typename M::BoundaryParams&>(), std::declval<const typename M::Params&>(),
                        std::declval<Eigen::Matrix<double, M::kDim, M::kBoundaryDim>*>()))>> : std::true_type {};
+
+/// The optional slice: slice(), from_slice(ab) and to_slice(x), all three.
+template <typename M, typename = void>
+struct has_slice : std::false_type {};
+template <typename M>
+struct has_slice<
+    M, std::void_t<decltype(M::slice()),
+                   decltype(std::declval<const M&>().from_slice(std::declval<const Eigen::Vector2d&>())),
+                   decltype(std::declval<const M&>().to_slice(std::declval<const typename M::Params&>()))>>
+    : std::bool_constant<std::is_same_v<decltype(M::slice()), ShapeSlice> &&
+                         std::is_convertible_v<decltype(std::declval<const M&>().from_slice(
+                                                   std::declval<const Eigen::Vector2d&>())),
+                                               typename M::Params>> {};
 
 }  // namespace detail
 

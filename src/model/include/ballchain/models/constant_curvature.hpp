@@ -4,7 +4,8 @@
 // paper's model. Parameters x = gamma = psi (-sin phi, cos phi), radians, in
 // the base frame (chain_kinematics.hpp): no singularity at the straight
 // chain, feasible set the disk |gamma| <= pi (psi at most pi), its boundary
-// chart the bending plane phi on the circle |gamma| = pi.
+// chart the bending plane phi on the circle |gamma| = pi. The analyses'
+// slice is (phi, psi): every gamma is on it.
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -90,6 +91,11 @@ class ConstantCurvature {
   }
   double seed_separation(const EstimatorOptions& options) const { return 1.5 * kPi / options.grid_rings; }
 
+  /// The analyses' slice: (phi, psi), radians (the paper's figures, in degrees).
+  static ShapeSlice slice() { return ShapeSlice{{"phi", "psi"}, "deg"}; }
+  Params from_slice(const Eigen::Vector2d& phi_psi) const { return gamma_from_phi_psi(phi_psi[0], phi_psi[1]); }
+  Eigen::Vector2d to_slice(const Params& gamma) const { return {phi_from_gamma(gamma), psi_from_gamma(gamma)}; }
+
  private:
   int num_balls_;
   double ball_diameter_m_;
@@ -98,6 +104,7 @@ class ConstantCurvature {
 };
 
 static_assert(check_shape_model<ConstantCurvature>());
+static_assert(detail::has_slice<ConstantCurvature>::value);
 
 /// True when `model` is ConstantCurvature (an estimate's params are gamma).
 inline bool is_constant_curvature(const ShapeModelInfo* model) {
