@@ -78,7 +78,8 @@ struct ShapeEstimate {
   Eigen::Vector3d tip_m = Eigen::Vector3d::Zero();
   /// Ball centres p_1..p_n, world frame (3 x n; fixed capacity, no heap).
   Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::ColMajor, 3, kMaxBalls> ball_m;
-  /// 0.5 |K (q(x) - q_meas)|^2 at the solution, residual units (uT^2 by default).
+  /// 0.5 |K (q(x) - q_meas)|^2 at the solution, residual units (uT^2 by
+  /// default), plus the prior's part for a model with one (shape_model.hpp).
   double cost = 0.0;
   /// RMS over used channels of q(x) - q_meas, tesla.
   double residual_rms_T = 0.0;

@@ -90,6 +90,9 @@ class ShapeEstimator {
 
   const FieldModel<M>& model() const { return model_; }
   const M& shape_model() const { return model_.shape_model(); }
+  /// The model's prior information S^T S (parameter units^-2; zero without
+  /// a prior): the filter counts it in its observability test.
+  const ParamsCov& prior_information() const { return prior_information_; }
   int num_channels() const { return num_channels_; }
   /// Seeds scored by the cold start.
   int grid_size() const { return static_cast<int>(grid_q_T_.cols()); }
@@ -97,6 +100,22 @@ class ShapeEstimator {
  private:
   static constexpr int kMaxCandidates = EstimatorOptions::kMaxColdStartCandidates;
   static constexpr int kBoundaryDim = M::kBoundaryDim;
+  // A model's optional prior adds kDim residuals after the channels.
+  static constexpr bool kHasPrior = detail::has_prior<M>::value;
+  static constexpr int kPriorRows = kHasPrior ? kDim : 0;
+  static constexpr int kNumResiduals = kNumChannels == Eigen::Dynamic ? Eigen::Dynamic : kNumChannels + kPriorRows;
+  // The prior in residual units: rows W S (minus(x, mean)), W = one sigma of
+  // the quietest channel in residual units (its gain times its sigma).
+  struct Prior {
+    Params mean = Params::Zero();
+    ParamsCov S = ParamsCov::Zero();  // W times the model's square-root information
+    double weight = 0.0;              // W
+    // 0.5 |S minus(x, mean)|^2: the prior's part of a solve's cost.
+    double cost(const M& model, const Params& x) const {
+      if constexpr (kHasPrior) return 0.5 * (S * model.minus(x, mean)).squaredNorm();
+      return 0.0;
+    }
+  };
 
   // Residuals of TinySolver, f = K (q(x) - q_meas). Interior (P = kDim): the
   // parameters are x itself. Boundary (P = kBoundaryDim): the coordinates of
@@ -114,14 +133,15 @@ class ShapeEstimator {
   template <int kNumParameters>
   struct Residual {
     using Scalar = double;
-    enum { NUM_RESIDUALS = kNumChannels, NUM_PARAMETERS = kNumParameters };
+    enum { NUM_RESIDUALS = kNumResiduals, NUM_PARAMETERS = kNumParameters };
     const FieldModel<M>* model = nullptr;
     const Channels* q_meas_T = nullptr;
     const Channels* gain = nullptr;
     const Params* anchor = nullptr;  // boundary: the outside point naming the bound
+    const Prior* prior = nullptr;
     ModelCache* cache = nullptr;
     int num_channels = 0;
-    int NumResiduals() const { return num_channels; }
+    int NumResiduals() const { return num_channels + kPriorRows; }
     int NumParameters() const { return kNumParameters; }
     bool operator()(const double* x, double* residuals, double* jacobian) const;
   };
@@ -148,6 +168,7 @@ class ShapeEstimator {
     r.gain = &gain_;
     r.anchor = &anchor_;
     r.cache = &cache_;
+    r.prior = &prior_;
     r.num_channels = num_channels_;
     return r;
   }
@@ -202,6 +223,9 @@ class ShapeEstimator {
   std::vector<Params> grid_x_;                                    // the model's seeds
   double seed_separation_ = 0.0;
   Eigen::VectorXd grid_cost_;  // scratch of the cold start, one per seed
+  Prior prior_;                // zero unless the model has one
+  ParamsCov prior_information_ = ParamsCov::Zero();
+  Eigen::VectorXd grid_prior_cost_;  // 2 Prior::cost of each seed (the cold start's sums of squares)
 
   // Per-call scratch (members, so nothing is allocated per call).
   Channels q_T_;        // measurement with offsets removed, dropped channels 0
@@ -238,6 +262,7 @@ bool ShapeEstimator<M, N>::Residual<P>::operator()(const double* y, double* resi
                                            jacobian != nullptr ? &J_x_y : nullptr);
   }
   Eigen::Map<Channels> r(residuals, num_channels);
+  const int rows = num_channels + kPriorRows;  // the Jacobian's leading dimension
   if (jacobian != nullptr) {
     model->evaluate(x, r, &cache->J_q_x);
     cache->x = x;
@@ -245,15 +270,29 @@ bool ShapeEstimator<M, N>::Residual<P>::operator()(const double* y, double* resi
     for (int i = 0; i < num_channels; ++i) {  // row by row: no temporaries
       const Eigen::Matrix<double, 1, kDim> row = (*gain)[i] * cache->J_q_x.row(i);
       if constexpr (kInterior) {
-        for (int c = 0; c < kDim; ++c) jacobian[c * num_channels + i] = row[c];
+        for (int c = 0; c < kDim; ++c) jacobian[c * rows + i] = row[c];
       } else {
-        for (int c = 0; c < P; ++c) jacobian[c * num_channels + i] = row.dot(J_x_y.col(c));
+        for (int c = 0; c < P; ++c) jacobian[c * rows + i] = row.dot(J_x_y.col(c));
       }
     }
   } else {
     model->evaluate(x, r);
   }
   r = gain->cwiseProduct(r - *q_meas_T);
+  if constexpr (kHasPrior) {
+    const Params d = prior->S * model->shape_model().minus(x, prior->mean);
+    for (int k = 0; k < kDim; ++k) residuals[num_channels + k] = d[k];
+    if (jacobian != nullptr) {
+      for (int k = 0; k < kDim; ++k) {
+        if constexpr (kInterior) {
+          for (int c = 0; c < kDim; ++c) jacobian[c * rows + num_channels + k] = prior->S(k, c);
+        } else {
+          for (int c = 0; c < P; ++c) jacobian[c * rows + num_channels + k] = prior->S.row(k).dot(J_x_y.col(c));
+        }
+      }
+    }
+    if (!d.allFinite()) return false;
+  }
   return r.allFinite();
 }
 
@@ -272,6 +311,19 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
   noise_ratio_ = sigma / sigma.minCoeff();
   base_gain_ = noise_ratio_.cwiseInverse() / kDefaultGainScale_T;
   sigma_T_ = options_.noise_T > 0.0 ? Channels(options_.noise_T * noise_ratio_) : Channels(sigma);
+  if constexpr (kHasPrior) {
+    Params mean;
+    ParamsCov S;
+    if (shape_model().prior(mean, S)) {
+      if (!mean.allFinite() || !S.allFinite()) {
+        throw std::invalid_argument(std::string("ShapeEstimator: the prior of ") + M::info().id + " is not finite");
+      }
+      prior_.weight = (options_.noise_T > 0.0 ? options_.noise_T : sigma.minCoeff()) / kDefaultGainScale_T;
+      prior_.mean = mean;
+      prior_.S = prior_.weight * S;
+      prior_information_ = S.transpose() * S;
+    }
+  }
   mismatch_bound_.assign(n + 1, 0.0);
   for (int k = 1; k <= n; ++k) mismatch_bound_[k] = detail::chi_square_quantile_upper(k, kMismatchTailProbability);
   for (const RegionGain& g : rig.region_gains) {
@@ -295,6 +347,8 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
     grid_q_T_.col(static_cast<Eigen::Index>(g)) = q;
   }
   grid_cost_.resize(grid_q_T_.cols());
+  grid_prior_cost_.resize(grid_q_T_.cols());
+  for (std::size_t g = 0; g < grid_x_.size(); ++g) grid_prior_cost_[g] = 2.0 * prior_.cost(shape_model(), grid_x_[g]);
   min_grid_energy_ = std::numeric_limits<double>::infinity();
   for (Eigen::Index g = 0; g < grid_q_T_.cols(); ++g) {
     const double e = grid_q_T_.col(g).cwiseQuotient(sigma_T_).squaredNorm();
@@ -369,7 +423,7 @@ typename ShapeEstimator<M, N>::Solve ShapeEstimator<M, N>::solve_from(const Para
 template <typename M, int N>
 double ShapeEstimator<M, N>::current_cost(const Params& x) {
   model_.evaluate(x, q_model_T_);
-  return 0.5 * gain_.cwiseProduct(q_model_T_ - q_T_).squaredNorm();
+  return 0.5 * gain_.cwiseProduct(q_model_T_ - q_T_).squaredNorm() + prior_.cost(shape_model(), x);
 }
 
 template <typename M, int N>
@@ -414,7 +468,7 @@ double ShapeEstimator<M, N>::base_cost(const Params& x) {
     const double r = base_gain_[i] * screened_[i] * (q_model_T_[i] - q_T_[i]);
     cost += r * r;
   }
-  return 0.5 * cost;
+  return 0.5 * cost + prior_.cost(shape_model(), x);
 }
 
 template <typename M, int N>
@@ -449,8 +503,11 @@ void ShapeEstimator<M, N>::finish(const Solve& solve, ShapeEstimate& out) {
   // (= sigma^2 (J^T J)^-1 for uniform K and R). Summed over G = K J / s with
   // s = max |K J|, so a huge moment cannot overflow A (chi is scale-free):
   //   Cov = sigma^2 / s^2 A'^-1 B' A'^-1,  A' = G^T G,  B' = G^T (K R)^2 G.
+  // A prior adds its rows W S (their noise: W, one sigma of the quietest
+  // channel in residual units, i.e. kr = W / sigma).
   double s = 0.0;
   for (int i = 0; i < num_channels_; ++i) s = std::max(s, std::abs(gain_[i]) * J_q_x_.row(i).cwiseAbs().maxCoeff());
+  if constexpr (kHasPrior) s = std::max(s, prior_.S.cwiseAbs().maxCoeff());
   ParamsCov A = ParamsCov::Zero(), B = ParamsCov::Zero();
   if (s > 0.0 && std::isfinite(s)) {
     for (int i = 0; i < num_channels_; ++i) {  // sums of rank-1 terms: no temporaries
@@ -459,6 +516,12 @@ void ShapeEstimator<M, N>::finish(const Solve& solve, ShapeEstimate& out) {
       const double kr = gain_[i] * noise_ratio_[i];
       A += GtG_i;
       B += kr * kr * GtG_i;
+    }
+    if constexpr (kHasPrior) {
+      const ParamsCov G_p = prior_.S / s;
+      const double kr = prior_.weight / sigma_T;
+      A += G_p.transpose() * G_p;
+      B += kr * kr * G_p.transpose() * G_p;
     }
   }
   out.chi = detail::reciprocal_condition(A);
@@ -550,6 +613,7 @@ ShapeEstimate ShapeEstimator<M, N>::cold_start(ShapeEstimate out) {
       const double r = gain_[i] * (grid_q_T_(i, g) - q_T_[i]);
       cost += r * r;
     }
+    cost += grid_prior_cost_[g];
     grid_cost_[g] = cost == cost ? cost : std::numeric_limits<double>::infinity();
   }
   const double suppression_radius = seed_separation_;

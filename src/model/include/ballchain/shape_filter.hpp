@@ -392,7 +392,10 @@ void ShapeFilter<M, N>::fill_residual(FilterEstimate& out, const ParamsCov& A) {
   s.cost = 0.5 * ss / (kDefaultGainScale_T * kDefaultGainScale_T);
   s.residual_rms_T = std::sqrt(ss / s.channels_used);
   s.noise_T = std::sqrt(sigma2 / s.channels_used);
-  s.chi = detail::reciprocal_condition(A);  // of W^(1/2) J
+  // Of W^(1/2) J, with the model's prior information (zero without one): a
+  // parameter the field cannot see is observable through its prior.
+  const ParamsCov information = A + estimator_.prior_information();
+  s.chi = detail::reciprocal_condition(information);
   if (!std::isfinite(s.chi)) s.chi = 0.0;
   // The posterior residual has between used - kDim and used dof (the prior
   // takes part): held against the used-dof quantile.

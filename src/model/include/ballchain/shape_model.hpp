@@ -62,6 +62,18 @@
 //     Start-up only: the cold start scores every seed and refines the best
 //     few that lie at least seed_separation apart (Euclidean, parameter units).
 //
+//   bool prior(Params& mean, Eigen::Matrix<double, kDim, kDim>& sqrt_information) const;
+//                                                       (optional)
+//     A Gaussian prior on x: S (minus(x, mean)) ~ N(0, I), S the square-root
+//     information (S^T S = covariance^-1; a zero row: no prior on that
+//     direction). The estimator's solves add it as kDim residuals weighed
+//     against one sigma of the quietest channel, and its covariance, chi and
+//     status count it, so a parameter the field alone does not fix (an
+//     insertion far from the sensors) is held at the prior, not left
+//     unobservable. Its Jacobian takes minus as the identity locally (exact
+//     for vector spaces). False: no prior for this rig. The filter's update
+//     does not add it (its state's history is its prior); its cold starts do.
+//
 //   static ShapeSlice slice();                          (optional, with the two below)
 //   Params from_slice(const Eigen::Vector2d& ab) const;
 //   Eigen::Vector2d to_slice(const Params& x) const;
@@ -203,6 +215,17 @@ struct has_boundary_chart<
                    decltype(std::declval<const M&>().from_boundary(
                        std::declval<const typename M::BoundaryParams&>(), std::declval<const typename M::Params&>(),
                        std::declval<Eigen::Matrix<double, M::kDim, M::kBoundaryDim>*>()))>> : std::true_type {};
+
+/// The optional prior: bool prior(Params& mean, Matrix<kDim, kDim>& S) const.
+template <typename M, typename = void>
+struct has_prior : std::false_type {};
+template <typename M>
+struct has_prior<M, std::void_t<decltype(std::declval<const M&>().prior(
+                        std::declval<typename M::Params&>(), std::declval<Eigen::Matrix<double, M::kDim, M::kDim>&>()))>>
+    : std::is_convertible<decltype(std::declval<const M&>().prior(
+                              std::declval<typename M::Params&>(),
+                              std::declval<Eigen::Matrix<double, M::kDim, M::kDim>&>())),
+                          bool> {};
 
 /// The optional slice: slice(), from_slice(ab) and to_slice(x), all three.
 template <typename M, typename = void>
