@@ -18,6 +18,13 @@ json matrix(const Eigen::Matrix3d& R) {
   return rows;
 }
 
+// The message's parameters (the first num_params entries; std -1: unknown).
+json params(const std::vector<double>& v, int n) {
+  json out = json::array();
+  for (int i = 0; i < n && i < static_cast<int>(v.size()); ++i) out.push_back(v[i]);
+  return out;
+}
+
 json balls(const shape_t& m) {
   json out = json::array();
   for (const std::vector<double>& p : m.ball_m) out.push_back(json::array({p[0], p[1], p[2]}));
@@ -42,6 +49,9 @@ json ellipsoid(const shape_t& m) {
 json shape_json(const shape_t& m) {
   return json{{"seq", m.seq},
               {"utime", m.utime},
+              {"model", m.model},
+              {"params", params(m.params, m.num_params)},
+              {"params_std", params(m.params_std, m.num_params)},
               {"phi_rad", m.phi_rad},
               {"psi_rad", m.psi_rad},
               {"tip_m", vec(m.tip_m)},
@@ -95,9 +105,15 @@ json Snapshots::scene() const {
 // board wired for the setup send them).
 json Snapshots::sensors_json(const StreamState& state) const {
   const int m = setup_.num_sensors();
+  // The model's field at the estimate's parameters, when the estimate is of
+  // the model the view draws (the setup's).
+  using Model = decltype(model_);
   Eigen::VectorXd model_T;
-  if (state.shape() && state.shape()->status != static_cast<std::int8_t>(EstimateStatus::kInvalidInput)) {
-    model_T = model_.field_T(Eigen::Vector2d(state.shape()->gamma[0], state.shape()->gamma[1]));
+  const shape_t* shape = state.shape() ? &*state.shape() : nullptr;
+  if (shape != nullptr && shape->status != static_cast<std::int8_t>(EstimateStatus::kInvalidInput) &&
+      shape->model == Model::ShapeModel::info().id && shape->num_params == Model::kDim &&
+      static_cast<int>(shape->params.size()) >= Model::kDim) {
+    model_T = model_.field_T(Eigen::Map<const Model::Params>(shape->params.data()));
   }
   const raw_field_t* raw = state.raw() && state.raw()->num_sensors == m ? &*state.raw() : nullptr;
   json out = json::array();

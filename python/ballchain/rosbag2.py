@@ -14,8 +14,12 @@ no ballchain package:
                       /ballchain/tip              geometry_msgs/msg/PoseWithCovarianceStamped:
                                                   position covariance = tip_cov_m2; orientation
                                                   not estimated (identity, variance 1e6 rad^2)
-  BALLCHAIN_SHAPE_FRAME  /ballchain/frame/balls, /ballchain/frame/tip   the per-frame estimate
-  BALLCHAIN_TRUTH        /ballchain/truth/balls, /ballchain/truth/tip   a simulated board's truth
+                      /ballchain/params           std_msgs/msg/Float64MultiArray: the shape
+                                                  model's parameters, 2 x num_params row-major
+                                                  (row "value", row "std": -1 when unknown);
+                                                  dim[1].label is the model's id
+  BALLCHAIN_SHAPE_FRAME  /ballchain/frame/balls, /ballchain/frame/tip, /ballchain/frame/params
+  BALLCHAIN_TRUTH        /ballchain/truth/balls, /ballchain/truth/tip, /ballchain/truth/params
   BALLCHAIN_STATUS       /diagnostics                diagnostic_msgs/msg/DiagnosticArray: every
                                                   status_t counter as a key-value
 
@@ -68,6 +72,9 @@ class _Messages:
         self.DiagnosticArray = t["diagnostic_msgs/msg/DiagnosticArray"]
         self.DiagnosticStatus = t["diagnostic_msgs/msg/DiagnosticStatus"]
         self.KeyValue = t["diagnostic_msgs/msg/KeyValue"]
+        self.Float64MultiArray = t["std_msgs/msg/Float64MultiArray"]
+        self.MultiArrayLayout = t["std_msgs/msg/MultiArrayLayout"]
+        self.MultiArrayDimension = t["std_msgs/msg/MultiArrayDimension"]
 
     def header(self, utime, frame_id):
         sec, usec = divmod(int(utime), 1_000_000)
@@ -109,6 +116,15 @@ class _Messages:
             header=self.header(shape.utime, "world"),
             pose=self.PoseWithCovariance(pose=self._pose(shape.tip_m), covariance=cov.ravel()))
 
+    def params(self, shape):
+        """The model's parameters and their standard deviations, 2 x n (no header: a
+        Float64MultiArray has none; the bag's receive time is the log's)."""
+        n = max(0, min(shape.num_params, len(shape.params), len(shape.params_std)))
+        data = np.array(list(shape.params[:n]) + list(shape.params_std[:n]), dtype=np.float64)
+        dims = [self.MultiArrayDimension(label="value,std", size=2, stride=2 * n),
+                self.MultiArrayDimension(label=shape.model, size=n, stride=n)]
+        return self.Float64MultiArray(layout=self.MultiArrayLayout(dim=dims, data_offset=0), data=data)
+
     def diagnostics(self, status):
         values = [self.KeyValue(key=name, value=str(getattr(status, name))) for name in status.__slots__]
         level = 0 if status.device_connected else 2  # OK / ERROR (diagnostic_msgs levels)
@@ -145,7 +161,8 @@ def _converters(msgs, prefix):
     def shape_to(base):
         def poses(data):
             shape = shape_t.decode(data)
-            return [(base + "/balls", msgs.balls(shape)), (base + "/tip", msgs.tip(shape))]
+            return [(base + "/balls", msgs.balls(shape)), (base + "/tip", msgs.tip(shape)),
+                    (base + "/params", msgs.params(shape))]
         return poses
 
     def status(data):

@@ -28,6 +28,8 @@ def shape_message(model, gamma, seq, utime):
     balls = model.balls(gamma)
     m.num_balls, m.ball_m = len(balls), balls.tolist()
     m.tip_cov_m2 = (np.diag([1.0, 2.0, 3.0]) * 1e-8).tolist()
+    m.model, m.num_params = "constant_curvature", 2
+    m.params, m.params_std, m.params_rate = list(gamma), [1e-3, -1.0], [0.0, 0.0]
     return m
 
 
@@ -101,9 +103,11 @@ def test_bag_reads_back(tmp_path, recorded_log):
         assert topics["/ballchain/tip"].msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped"
         assert topics["/ballchain/truth/tip"].msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped"
         assert topics["/diagnostics"].msgtype == "diagnostic_msgs/msg/DiagnosticArray"
+        assert topics["/ballchain/params"].msgtype == topics["/ballchain/truth/params"].msgtype == \
+            "std_msgs/msg/Float64MultiArray"
         counts = {t: c.msgcount for t, c in topics.items()}
         assert counts["/ballchain/s0/field"] == 100 and counts["/ballchain/s2/field"] == 99  # the missing one
-        assert counts["/ballchain/tip"] == counts["/ballchain/balls"] == 100
+        assert counts["/ballchain/tip"] == counts["/ballchain/balls"] == counts["/ballchain/params"] == 100
 
         seen = {}
         for connection, timestamp, raw in reader.messages():
@@ -127,6 +131,10 @@ def test_bag_reads_back(tmp_path, recorded_log):
                                model.tip(gamma))
     cov = tip.pose.covariance.reshape(6, 6)
     np.testing.assert_allclose(cov[:3, :3], np.diag([1.0, 2.0, 3.0]) * 1e-8)
+    _, params = seen["/ballchain/params"][k]
+    assert [d.label for d in params.layout.dim] == ["value,std", "constant_curvature"]
+    assert [d.size for d in params.layout.dim] == [2, 2]
+    np.testing.assert_allclose(params.data, list(gamma) + [1e-3, -1.0])
     _, diag = seen["/diagnostics"][0]
     values = {kv.key: kv.value for kv in diag.status[0].values}
     assert values["frames_ok"] == "100" and diag.status[0].hardware_id == "/dev/pts/3"

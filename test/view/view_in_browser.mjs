@@ -149,8 +149,10 @@ async function checkReplay(log) {
   const snapshots = await readSnapshots(await viewUrl(replay), 20);
   const first = snapshots[0], last = snapshots[snapshots.length - 1];
   check(snapshots.length === 20 && last.shape !== null && last.truth !== null && last.sensors.length === NUM_SENSORS &&
-    last.shape.ellipsoid !== null && last.shape.seq > first.shape.seq,
-    `the replay of the recording: seq ${first.shape && first.shape.seq} -> ${last.shape && last.shape.seq}, truth and ellipsoid`);
+    last.shape.ellipsoid !== null && last.shape.seq > first.shape.seq && last.shape.model === 'constant_curvature' &&
+    last.shape.params.length === 2 && last.shape.params_std.length === 2 &&
+    last.sensors.every((s) => s.model_uT !== null),
+    `the replay of the recording: seq ${first.shape && first.shape.seq} -> ${last.shape && last.shape.seq}, truth, ellipsoid, model and params`);
   check((await stop(replay)) === 0, 'the replaying view stopped cleanly');
 }
 
@@ -206,6 +208,9 @@ async function main() {
   check(b.sensors === NUM_SENSORS && b.measuredArrows === NUM_SENSORS && b.modelArrows === NUM_SENSORS,
     `${b.sensors} sensors, ${b.measuredArrows} measured and ${b.modelArrows} model field arrows`);
   check(b.ellipsoid, 'the tip covariance ellipsoid is drawn');
+  const modelRow = await page.evaluate(() => document.getElementById('model').textContent);
+  check(/^constant_curvature \[-?\d+\.\d{3}( ± \d+\.\d{3})?, -?\d+\.\d{3}( ± \d+\.\d{3})?\]$/.test(modelRow),
+    `the panel shows the model and its parameters (with their sigmas when known): "${modelRow}"`);
   check(b.tipErrorMm !== null && b.tipErrorMm < 10, `tip error against the truth of the same frame: ${b.tipErrorMm} mm`);
   check(b.lastSeq !== a.lastSeq && b.lastSeq > a.lastSeq, `it moves with the stream: seq ${a.lastSeq} -> ${b.lastSeq}`);
   check(Math.hypot(...b.tip_m.map((v, i) => v - a.tip_m[i])) > 1e-4, `the tip moved: ${a.tip_m} -> ${b.tip_m}`);

@@ -222,6 +222,9 @@ function updatePanel(setup, snap, mmPerUt, fps) {
   const s = snap.shape, t = snap.truth, st = snap.status;
   $('phi').textContent = `${fmt(s && s.phi_rad * DEG, 1)} / ${fmt(t && t.phi_rad * DEG, 1)} deg`;
   $('psi').textContent = `${fmt(s && s.psi_rad * DEG, 1)} / ${fmt(t && t.psi_rad * DEG, 1)} deg`;
+  // The estimate's model and parameters (its own units), each with its sigma.
+  $('model').textContent = s ? `${s.model} [${s.params.map((p, i) =>
+    `${fmt(p, 3)}${s.params_std[i] >= 0 ? ' ± ' + fmt(s.params_std[i], 3) : ''}`).join(', ')}]` : '-';
   const e = snap.tip_error_m;
   $('tip-error').textContent = e === null ? (t ? 'no truth of this frame' : 'no truth') :
     `${fmt(e * MM, 2)} mm (${fmt(100 * e / setup.chain_length_m, 2)} % L)`;
