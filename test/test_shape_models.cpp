@@ -18,17 +18,17 @@
 #include "ballchain/setup.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
+#include "cc_plus_one.hpp"
 
 namespace ballchain {
 namespace {
 
 /// Constant curvature whose chain also slides along the base axis by s (m):
 /// x = (gamma_x, gamma_y, s). The disk bound on gamma only; its chart (phi, s).
-class CcWithInsertion {
+class CcWithInsertion : public test::CcPlusOne {
  public:
   static constexpr int kDim = 3;
   static constexpr int kBoundaryDim = 2;
-  using Params = Eigen::Vector3d;
   using BoundaryParams = Eigen::Vector2d;
 
   static const ShapeModelInfo& info() {
@@ -37,8 +37,7 @@ class CcWithInsertion {
     static const ShapeModelInfo i{"cc_with_insertion", kDim, names, units};
     return i;
   }
-  explicit CcWithInsertion(const RigModel& rig) : cc_(rig), z_base_(rig.world_T_base.linear().col(2)) {}
-  int num_balls() const { return cc_.num_balls(); }
+  explicit CcWithInsertion(const RigModel& rig) : CcPlusOne(rig), z_base_(rig.world_T_base.linear().col(2)) {}
 
   template <typename T, typename Visit>
   void walk(const Eigen::Matrix<T, 3, 1>& x, bool with_jacobian, Visit&& visit) const {
@@ -54,22 +53,8 @@ class CcWithInsertion {
       visit(k, static_cast<const BallPoint<T, 3>&>(ball));
     });
   }
-  Params plus(const Params& x, const Params& d) const { return x + d; }
-  Params minus(const Params& y, const Params& x) const { return y - x; }
   // The insertion drifts slowly; the bend moves as the IMM says.
   ParamMotion motion(int i) const { return i == 2 ? ParamMotion::kSlowWalk : ParamMotion::kShape; }
-  double bound_excess(const Params& x, Params* normal) const {
-    Eigen::Vector2d n2;
-    const double e = cc_.bound_excess(x.head<2>(), normal != nullptr ? &n2 : nullptr);
-    if (normal != nullptr) *normal << n2, 0.0;
-    return e;
-  }
-  bool project(Params& x) const {
-    Eigen::Vector2d g = x.head<2>();
-    const bool moved = cc_.project(g);
-    x.head<2>() = g;
-    return moved;
-  }
   BoundaryParams to_boundary(const Params& x) const { return BoundaryParams(phi_from_gamma(x.head<2>()), x[2]); }
   Params from_boundary(const BoundaryParams& y, const Params& anchor, Eigen::Matrix<double, 3, 2>* J) const {
     Eigen::Matrix<double, 2, 1> J_gamma_phi;
@@ -85,7 +70,6 @@ class CcWithInsertion {
     }
     return out;
   }
-  double seed_separation(const EstimatorOptions& o) const { return cc_.seed_separation(o); }
   // The analyses' slice: CC's (phi, psi), the insertion held at 0.
   static ShapeSlice slice() { return ConstantCurvature::slice(); }
   Params from_slice(const Eigen::Vector2d& ab) const {
@@ -96,7 +80,6 @@ class CcWithInsertion {
   Eigen::Vector2d to_slice(const Params& x) const { return cc_.to_slice(x.head<2>()); }
 
  private:
-  ConstantCurvature cc_;
   Eigen::Vector3d z_base_;
 };
 static_assert(check_shape_model<CcWithInsertion>());

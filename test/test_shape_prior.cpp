@@ -15,6 +15,7 @@
 #include "ballchain/setup.hpp"
 #include "ballchain/shape_estimator.hpp"
 #include "ballchain/shape_filter.hpp"
+#include "cc_plus_one.hpp"
 
 namespace ballchain {
 namespace {
@@ -22,19 +23,17 @@ namespace {
 constexpr double kRollMean = 0.5, kRollSigma = 0.1;
 
 template <bool kWithPrior>
-class CcWithRoll {
+class CcWithRoll : public test::CcPlusOne {
  public:
   static constexpr int kDim = 3;
   static constexpr int kBoundaryDim = 0;  // projected onto |gamma| <= pi
-  using Params = Eigen::Vector3d;
   static const ShapeModelInfo& info() {
     static const char* const names[] = {"gamma_x", "gamma_y", "roll"};
     static const char* const units[] = {"rad", "rad", "rad"};
     static const ShapeModelInfo i{"cc_with_roll", kDim, names, units};
     return i;
   }
-  explicit CcWithRoll(const RigModel& rig) : cc_(rig) {}
-  int num_balls() const { return cc_.num_balls(); }
+  explicit CcWithRoll(const RigModel& rig) : CcPlusOne(rig) {}
   template <typename T, typename Visit>
   void walk(const Eigen::Matrix<T, 3, 1>& x, bool with_jacobian, Visit&& visit) const {
     BallPoint<T, 3> ball;
@@ -48,26 +47,11 @@ class CcWithRoll {
       visit(k, static_cast<const BallPoint<T, 3>&>(ball));
     });
   }
-  Params plus(const Params& x, const Params& d) const { return x + d; }
-  Params minus(const Params& y, const Params& x) const { return y - x; }
-  double bound_excess(const Params& x, Params* normal) const {
-    Eigen::Vector2d n2;
-    const double e = cc_.bound_excess(x.head<2>(), normal != nullptr ? &n2 : nullptr);
-    if (normal != nullptr) *normal << n2, 0.0;
-    return e;
-  }
-  bool project(Params& x) const {
-    Eigen::Vector2d g = x.head<2>();
-    const bool moved = cc_.project(g);
-    x.head<2>() = g;
-    return moved;
-  }
   std::vector<Params> seeds(const EstimatorOptions& o) const {
     std::vector<Params> out;
     for (const Eigen::Vector2d& g : cc_.seeds(o)) out.emplace_back(g.x(), g.y(), 0.0);
     return out;
   }
-  double seed_separation(const EstimatorOptions& o) const { return cc_.seed_separation(o); }
 
   // The roll: N(kRollMean, kRollSigma^2); no prior on the bend.
   template <bool kEnabled = kWithPrior, typename = std::enable_if_t<kEnabled>>
@@ -76,9 +60,6 @@ class CcWithRoll {
     sqrt_information = Eigen::Vector3d(0.0, 0.0, 1.0 / kRollSigma).asDiagonal();
     return true;
   }
-
- private:
-  ConstantCurvature cc_;
 };
 
 static_assert(check_shape_model<CcWithRoll<true>>());
