@@ -130,8 +130,17 @@ TEST(ShapePrior, TheFiltersColdStartHoldsItToo) {
   const RigModel rig = config_i();
   ShapeFilter<CcWithRoll<true>> filter(rig);
   const Eigen::VectorXd q = field_at(rig, gamma_from_phi_psi(-0.7, 0.8));
-  FilterEstimate f;
-  for (int k = 0; k < 20; ++k) f = filter.update(q, 0.002 * k);
+  FilterEstimate f = filter.update(q, 0.0);
+  // The cold start's state: the roll at the prior's mean with its sigma,
+  // the bend with the data's (not the wide default of an unobservable state).
+  ASSERT_TRUE(f.shape.covariance_known);
+  EXPECT_NEAR(f.shape.params[2], kRollMean, 1e-9);
+  EXPECT_NEAR(f.shape.params_std()[2], kRollSigma, 1e-3 * kRollSigma);
+  CcShapeFilter<> cc(rig);
+  const ShapeParams cc_std = cc.update(q, 0.0).shape.params_std();
+  EXPECT_NEAR(f.shape.params_std()[0], cc_std[0], 1e-6 * cc_std[0]);  // as without the roll
+  EXPECT_NEAR(f.shape.params_std()[1], cc_std[1], 1e-6 * cc_std[1]);
+  for (int k = 1; k < 20; ++k) f = filter.update(q, 0.002 * k);
   EXPECT_TRUE(f.shape.usable()) << to_string(f.shape.status);
   EXPECT_NEAR(f.shape.params[2], kRollMean, 1e-6);
   EXPECT_LT((f.shape.params.head<2>() - gamma_from_phi_psi(-0.7, 0.8)).norm(), 1e-4);

@@ -106,7 +106,7 @@ json Snapshots::scene() const {
 json Snapshots::sensors_json(const StreamState& state) const {
   const int m = setup_.num_sensors();
   // The model's field at the estimate's parameters, when the estimate is of
-  // the model the view draws (the setup's).
+  // the model the view draws (constant curvature).
   using Model = decltype(model_);
   Eigen::VectorXd model_T;
   const shape_t* shape = state.shape() ? &*state.shape() : nullptr;

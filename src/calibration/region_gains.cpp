@@ -20,7 +20,14 @@ std::vector<RegionGain> compute_region_gains(const Setup& setup, const std::vect
   check_frames(setup, frames, "region gains");
   const RigModel rig = rig_model(setup);
   const CcFieldModel model(rig);
-  const ChannelScreen<> screen(rig, "region gains");
+  // A validated setup always passes; one built in code gets the calibration's error.
+  const ChannelScreen<> screen = [&] {
+    try {
+      return ChannelScreen<>(rig, "region gains");
+    } catch (const std::invalid_argument& e) {
+      throw CalibrationError(e.what());
+    }
+  }();
   const int n = setup.num_channels();
   Eigen::VectorXd z_T(n), used(n);
   ChannelDrops drops;

@@ -142,7 +142,4 @@ int replay_log(const ReaderContext& c, Worker& worker, const std::atomic<bool>& 
   return 0;
 }
 
-/// The reader for LCM input: raw_field_t from c.options.lcm_input into the
-/// ring, as the serial reader does with frames. `device_connected` means a
-
 }  // namespace ballchain::server::detail

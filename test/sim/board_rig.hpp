@@ -18,10 +18,10 @@
 #include <string>
 #include <vector>
 
+#include "ballchain/chain_field_source.hpp"
 #include "ballchain/field_model.hpp"
 #include "ballchain/setup.hpp"
 #include "ballchain/wire.h"
-#include "ballchain/chain_field_source.hpp"
 #include "simavr_board.hpp"
 
 namespace ballchain::sim::test {

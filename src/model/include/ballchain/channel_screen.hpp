@@ -46,6 +46,9 @@ class ChannelScreen {
   /// positive, sigma_T not positive and finite.
   ChannelScreen(const RigModel& rig, const std::string& who) {
     const int n = rig.num_channels();
+    if (N != Eigen::Dynamic && n != N) {
+      throw std::invalid_argument(who + ": " + std::to_string(N) + " channels, the rig has " + std::to_string(n));
+    }
     offset_T_.resize(n);
     range_T_.resize(n);
     for (int j = 0; j < rig.num_sensors(); ++j) {

@@ -62,7 +62,7 @@ class ShapeEstimator {
   static constexpr int kDim = M::kDim;
   using Params = typename M::Params;
   using ParamsCov = Eigen::Matrix<double, kDim, kDim>;
-  /// A solve needs at least this many usable channels (kDim unknowns + 1).
+  /// A solve needs at least this many channels used (kDim unknowns + 1).
   static constexpr int kMinChannelsUsed = kDim + 1;
 
   /// Throws std::invalid_argument when kNumChannels does not match the setup,
@@ -180,7 +180,13 @@ class ShapeEstimator {
     o.function_tolerance = options_.function_tolerance;
     o.cost_threshold = 0.0;
   }
+  // Before any member is sized from the rig (a fixed-size channel vector
+  // must not be resized to another size).
   static const RigModel& checked(const RigModel& rig) {
+    if (kNumChannels != Eigen::Dynamic && kNumChannels != rig.num_channels()) {
+      throw std::invalid_argument("ShapeEstimator<" + std::to_string(kNumChannels) + ">: the rig has " +
+                                  std::to_string(rig.num_channels()) + " channels");
+    }
     if (rig.num_sensors() < 1) throw std::invalid_argument("ShapeEstimator: the rig has no sensor");
     return rig;
   }
@@ -299,10 +305,6 @@ bool ShapeEstimator<M, N>::Residual<P>::operator()(const double* y, double* resi
 template <typename M, int N>
 ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const EstimatorOptions& options)
     : model_(rig, std::move(model)), options_(options), num_channels_(rig.num_channels()), screen_(checked(rig), "ShapeEstimator") {
-  if (N != Eigen::Dynamic && N != num_channels_) {
-    throw std::invalid_argument("ShapeEstimator<" + std::to_string(N) + ">: the rig has " +
-                                std::to_string(num_channels_) + " channels");
-  }
   std::string why;
   if (!options_.IsValid(&why)) throw std::invalid_argument(why);
   if (!std::isfinite(options_.noise_T)) throw std::invalid_argument("estimator.noise_T: must be finite");
@@ -448,7 +450,7 @@ typename ShapeEstimator<M, N>::Solve ShapeEstimator<M, N>::solve_with_reweightin
   int iterations = base_iterations;
   for (int pass = 0; pass < options_.reweighting_passes; ++pass) {
     const Channels& region_gain = region_gain_near(s.x);
-    // A region that zeroes all but a few of the usable channels cannot
+    // A region that zeroes all but a few of the channels used cannot
     // determine the shape: keep the previous solve.
     if (used_count(region_gain) < kMinChannelsUsed) break;
     const Solve next = solve_from(s.x, region_gain);
@@ -503,8 +505,8 @@ void ShapeEstimator<M, N>::finish(const Solve& solve, ShapeEstimate& out) {
   // (= sigma^2 (J^T J)^-1 for uniform K and R). Summed over G = K J / s with
   // s = max |K J|, so a huge moment cannot overflow A (chi is scale-free):
   //   Cov = sigma^2 / s^2 A'^-1 B' A'^-1,  A' = G^T G,  B' = G^T (K R)^2 G.
-  // A prior adds its rows W S (their noise: W, one sigma of the quietest
-  // channel in residual units, i.e. kr = W / sigma).
+  // A prior adds its rows W S to A; their noise is W (one sigma of the
+  // quietest channel in residual units), a term of its own in the covariance.
   double s = 0.0;
   for (int i = 0; i < num_channels_; ++i) s = std::max(s, std::abs(gain_[i]) * J_q_x_.row(i).cwiseAbs().maxCoeff());
   if constexpr (kHasPrior) s = std::max(s, prior_.S.cwiseAbs().maxCoeff());
@@ -517,19 +519,19 @@ void ShapeEstimator<M, N>::finish(const Solve& solve, ShapeEstimate& out) {
       A += GtG_i;
       B += kr * kr * GtG_i;
     }
-    if constexpr (kHasPrior) {
-      const ParamsCov G_p = prior_.S / s;
-      const double kr = prior_.weight / sigma_T;
-      A += G_p.transpose() * G_p;
-      B += kr * kr * G_p.transpose() * G_p;
-    }
+    if constexpr (kHasPrior) A += (prior_.S / s).transpose() * (prior_.S / s);
   }
   out.chi = detail::reciprocal_condition(A);
   const double det = A.determinant();
   out.covariance_known = false;
   if (out.chi > 1e-12 && std::isfinite(det) && det > 0.0) {
     const ParamsCov A_inv = A.inverse();
-    const ParamsCov cov = (sigma_T / s) * (sigma_T / s) * A_inv * B * A_inv;
+    ParamsCov cov = (sigma_T / s) * (sigma_T / s) * A_inv * B * A_inv;
+    if constexpr (kHasPrior) {
+      // The prior's rows W S have noise W (not sigma_T): their own term.
+      const ParamsCov G_p = prior_.S / s;
+      cov += (prior_.weight / s) * (prior_.weight / s) * A_inv * G_p.transpose() * G_p * A_inv;
+    }
     out.params_cov = cov;
     out.tip_cov_m2 = J_tip_x * cov * J_tip_x.transpose();
     out.covariance_known = cov.allFinite() && out.tip_cov_m2.allFinite();

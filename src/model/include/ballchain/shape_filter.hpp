@@ -418,15 +418,17 @@ void ShapeFilter<M, N>::update_noise_scale(double nis, int dof, double dt) {
 
 // This frame alone as a state: x from the per-frame solve, its
 // covariance this frame's information there with the filter's per-channel
-// weights (A), the rate 0 +- initial_rate_sigma_rad_s.
+// weights (A) and the model's prior information (as the solve had it), the
+// rate 0 +- initial_rate_sigma_rad_s.
 template <typename M, int N>
 void ShapeFilter<M, N>::frame_state(const ShapeEstimate& frame, State& x, StateCov& P, ParamsCov& A) {
   const Params x_frame = frame.params;
   Params b;
   double rr = 0.0;
   linearise(x_frame, A, b, rr);
-  ParamsCov P_x = A.inverse();
-  if (!P_x.allFinite() || detail::reciprocal_condition(A) < 1e-9) {
+  const ParamsCov information = A + estimator_.prior_information();
+  ParamsCov P_x = information.inverse();
+  if (!P_x.allFinite() || detail::reciprocal_condition(information) < 1e-9) {
     P_x = ParamsCov::Identity() * 0.25;  // unobservable here: a wide prior
   }
   x.setZero();
