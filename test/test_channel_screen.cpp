@@ -71,28 +71,27 @@ TEST(ChannelScreen, RefusesARigThatWouldTurnEveryTestIntoNaN) {
   EXPECT_THROW(ballchain::CcShapeEstimator<> estimator(rig), std::invalid_argument);
 }
 
-// The estimator and the filter report the screen's verdict, bit for bit.
-TEST(ChannelScreen, TheEstimatorAndTheFilterReportItsVerdict) {
+// The estimator and the filter drop exactly the channels the rule names:
+// channel 2 not finite, channel 6 at its sensor's range.
+TEST(ChannelScreen, TheEstimatorAndTheFilterDropWhatTheRuleDrops) {
   const ballchain::RigModel rig = config_I();
-  const ChannelScreen<> screen(rig, "test");
   const ballchain::CcFieldModel model(rig);
   Eigen::VectorXd raw = model.field_T(ballchain::gamma_from_phi_psi(0.3, 0.8));
   for (int j = 0; j < rig.num_sensors(); ++j) raw.segment<3>(3 * j) += rig.sensors[j].offset_T;
   raw[2] = std::nan("");
   raw[6] = rig.sensors[2].range_T;
-  Eigen::VectorXd z(raw.size()), used(raw.size());
-  ChannelDrops drops;
-  const int count = screen.screen(raw, 0, z, used, drops);
+  const int count = rig.num_channels() - 2;
+  const std::uint64_t not_finite = std::uint64_t{1} << 2, saturated = std::uint64_t{1} << 6;
   ballchain::CcShapeEstimator<> estimator(rig);
   const ballchain::ShapeEstimate e = estimator.estimate(raw);
   EXPECT_EQ(e.channels_used, count);
-  EXPECT_EQ(e.dropped_not_finite, drops.not_finite);
-  EXPECT_EQ(e.dropped_saturated, drops.saturated);
+  EXPECT_EQ(e.dropped_not_finite, not_finite);
+  EXPECT_EQ(e.dropped_saturated, saturated);
   ballchain::CcShapeFilter<> filter(rig);
   const ballchain::FilterEstimate f = filter.update(raw, 0.0);
   EXPECT_EQ(f.shape.channels_used, count);
-  EXPECT_EQ(f.shape.dropped_not_finite, drops.not_finite);
-  EXPECT_EQ(f.shape.dropped_saturated, drops.saturated);
+  EXPECT_EQ(f.shape.dropped_not_finite, not_finite);
+  EXPECT_EQ(f.shape.dropped_saturated, saturated);
 }
 
 }  // namespace

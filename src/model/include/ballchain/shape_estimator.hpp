@@ -231,7 +231,7 @@ class ShapeEstimator {
   Eigen::VectorXd grid_cost_;  // scratch of the cold start, one per seed
   Prior prior_;                // zero unless the model has one
   ParamsCov prior_information_ = ParamsCov::Zero();
-  Eigen::VectorXd grid_prior_cost_;  // 2 Prior::cost of each seed (the cold start's sums of squares)
+  Eigen::VectorXd grid_prior_cost_;  // 2 Prior::cost of each seed (the cold start's sums of squares); prior only
 
   // Per-call scratch (members, so nothing is allocated per call).
   Channels q_T_;        // measurement with offsets removed, dropped channels 0
@@ -349,8 +349,10 @@ ShapeEstimator<M, N>::ShapeEstimator(const RigModel& rig, M model, const Estimat
     grid_q_T_.col(static_cast<Eigen::Index>(g)) = q;
   }
   grid_cost_.resize(grid_q_T_.cols());
-  grid_prior_cost_.resize(grid_q_T_.cols());
-  for (std::size_t g = 0; g < grid_x_.size(); ++g) grid_prior_cost_[g] = 2.0 * prior_.cost(shape_model(), grid_x_[g]);
+  if constexpr (kHasPrior) {
+    grid_prior_cost_.resize(grid_q_T_.cols());
+    for (std::size_t g = 0; g < grid_x_.size(); ++g) grid_prior_cost_[g] = 2.0 * prior_.cost(shape_model(), grid_x_[g]);
+  }
   min_grid_energy_ = std::numeric_limits<double>::infinity();
   for (Eigen::Index g = 0; g < grid_q_T_.cols(); ++g) {
     const double e = grid_q_T_.col(g).cwiseQuotient(sigma_T_).squaredNorm();
@@ -615,7 +617,7 @@ ShapeEstimate ShapeEstimator<M, N>::cold_start(ShapeEstimate out) {
       const double r = gain_[i] * (grid_q_T_(i, g) - q_T_[i]);
       cost += r * r;
     }
-    cost += grid_prior_cost_[g];
+    if constexpr (kHasPrior) cost += grid_prior_cost_[g];
     grid_cost_[g] = cost == cost ? cost : std::numeric_limits<double>::infinity();
   }
   const double suppression_radius = seed_separation_;
